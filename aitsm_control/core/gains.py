@@ -1,0 +1,416 @@
+"""Validated gain sets of the two control laws.
+
+One table, :data:`AITSM_SPECS` / :data:`ITSM_SPECS`, says for every parameter what it is, its
+unit, the paper's value and its valid range. The gain classes validate against it, the ROS
+node builds its ``ParameterDescriptor`` s from it and the README's parameter table is
+generated from it, so the three cannot drift apart.
+
+A violated rule raises ``ValueError`` whose message names the parameter, the value given and
+the valid range, e.g.::
+
+    ValueError: parameter 'gamma1' = 1.2 is out of range: must be in (0, 1)
+"""
+
+import math
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+# Kinds of parameter value.
+PER_JOINT = 'per_joint'  # list of floats, one per joint
+SCALAR = 'scalar'  # one float
+NAMES = 'names'  # list of strings
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """What one parameter is and which values it may take.
+
+    The range is ``lower < x`` (``lower_open``) or ``lower <= x``, and likewise ``upper``;
+    ``None`` means unbounded. Cross-parameter rules (``mu2 > mu1``, ``theta0 <= theta_max``,
+    ``eta`` a multiple of ``dt``, cutoffs below Nyquist) are checked by the gain classes.
+    """
+
+    name: str
+    kind: str
+    unit: str
+    description: str
+    paper: object = None
+    lower: float | None = None
+    lower_open: bool = False
+    upper: float | None = None
+    upper_open: bool = False
+    note: str = ''
+
+    def range_text(self):
+        """The valid range in interval notation, e.g. ``(0, 1)`` or ``>= 0``."""
+        if self.kind == NAMES:
+            return 'distinct non-empty names'
+        lo, hi = self.lower, self.upper
+        if lo is not None and hi is not None:
+            return '{}{:g}, {:g}{}'.format(
+                '(' if self.lower_open else '[', lo, hi, ')' if self.upper_open else ']'
+            )
+        if lo is not None:
+            return '{} {:g}'.format('>' if self.lower_open else '>=', lo)
+        if hi is not None:
+            return '{} {:g}'.format('<' if self.upper_open else '<=', hi)
+        return 'any finite value'
+
+    def in_range(self, x):
+        """Element-wise: does ``x`` lie in the range? ``x`` is a finite ndarray."""
+        ok = np.ones(np.shape(x), dtype=bool)
+        if self.lower is not None:
+            ok &= (x > self.lower) if self.lower_open else (x >= self.lower)
+        if self.upper is not None:
+            ok &= (x < self.upper) if self.upper_open else (x <= self.upper)
+        return ok
+
+
+def _spec(name, kind, unit, description, paper=None, lower=None, lower_open=False,
+          upper=None, upper_open=False, note=''):
+    return ParamSpec(name, kind, unit, description, paper, lower, lower_open, upper,
+                     upper_open, note)
+
+
+_POSITIVE = {'lower': 0.0, 'lower_open': True}
+_NON_NEGATIVE = {'lower': 0.0}
+_UNIT_OPEN = {'lower': 0.0, 'lower_open': True, 'upper': 1.0, 'upper_open': True}
+
+_JOINT_NAMES = _spec('joint_names', NAMES, '-', 'Joints the law controls, in this order.',
+                     ['joint1', 'joint2'])
+_COMMON_HEAD = [
+    _JOINT_NAMES,
+    _spec('alpha', PER_JOINT, '-', 'Gain on sig(de)^gamma1 in the manifold integrand (6).',
+          [2.0, 2.0], **_POSITIVE),
+    _spec('beta', PER_JOINT, '-', 'Gain on sig(e)^gamma2 in the manifold integrand (6).',
+          [1.0, 2.0], **_POSITIVE),
+    _spec('gamma1', SCALAR, '-', 'Fractional power of (6); gamma2 = gamma1/(2 - gamma1).',
+          0.8, **_UNIT_OPEN),
+    _spec('rho1', PER_JOINT, '1/s', 'Linear reaching-law gain rho1*s (8).', [1.8, 1.2],
+          **_NON_NEGATIVE),
+]
+_COMMON_TAIL = [
+    _spec('m_bar', PER_JOINT, 'kg m^2', 'Constant inertia estimate of TDE (4), (14); '
+          'needs 0 < m_bar < 2 M(q).', [0.012, 0.012], **_POSITIVE),
+    _spec('eta', SCALAR, 's', 'TDE delay (13); a whole number of sample periods, d = eta/dt.',
+          0.002, **_POSITIVE),
+    _spec('boundary', PER_JOINT, 'm/s', 'Boundary layer of sat(s/boundary), which replaces '
+          "sgn(s) as in the paper's experiments.", [0.06, 0.06], **_POSITIVE),
+    _spec('effort_limit', PER_JOINT, 'N m', 'Output clip |tau| <= effort_limit; the clipped '
+          'torque is what TDE remembers.', [40.0, 40.0], **_POSITIVE,
+          note='not in the paper: 1.27 N m x 33 reduction, less losses'),
+    _spec('velocity_cutoff_hz', SCALAR, 'Hz', 'First-order low-pass on the differenced joint '
+          'velocity; 0 = off.', 0.0, **_NON_NEGATIVE, note='the paper mentions filters, '
+          'gives no cutoff'),
+    _spec('acceleration_cutoff_hz', SCALAR, 'Hz', 'First-order low-pass on the TDE '
+          'acceleration (14); 0 = off.', 0.0, **_NON_NEGATIVE,
+          note='the paper mentions filters, gives no cutoff'),
+]
+
+AITSM_SPECS = _COMMON_HEAD + [
+    _spec('rho2', PER_JOINT, '1/s', 'Fast-TSM reaching-law gain rho2*sig(s)^lambda (8).',
+          [0.35, 0.25], **_NON_NEGATIVE),
+    _spec('lambda', SCALAR, '-', 'Power of the fast-TSM reaching term (8).', 0.8,
+          **_UNIT_OPEN),
+    _spec('mu1', PER_JOINT, '1/m', 'Growth rate of theta when |s| > delta (9).', [4.5, 9.0],
+          **_POSITIVE),
+    _spec('mu2', PER_JOINT, '1/m', 'Decay rate of theta when |s| <= delta (9); mu2 > mu1.',
+          [9.0, 12.0], **_POSITIVE),
+    _spec('theta_max', PER_JOINT, '-', 'Upper bound of the adaptive variable theta (9).',
+          [0.2, 0.2], **_POSITIVE),
+    _spec('delta', PER_JOINT, 'rad/s', 'Dead band Delta of the adaptive law (9) on |s|.',
+          [0.025, 0.03], **_POSITIVE),
+    _spec('theta0', PER_JOINT, '-', 'Initial theta; 0 <= theta0 <= theta_max.', [0.0, 0.0],
+          **_NON_NEGATIVE),
+    _spec('k1', PER_JOINT, '1/s', 'Base manifold gain, k_hat = k1 (1 + k2 theta) (10).',
+          [0.2, 0.4], **_POSITIVE),
+    _spec('k2', PER_JOINT, '-', 'Adaptive share of the manifold gain (10).', [5.0, 2.5],
+          **_NON_NEGATIVE),
+    _spec('k3', PER_JOINT, 'rad/s^2', 'Base switching gain, rho3_hat = k3 (1 + k4 theta) '
+          '(10).', [0.5, 0.5], **_NON_NEGATIVE),
+    _spec('k4', PER_JOINT, '-', 'Adaptive share of the switching gain (10).', [1.0, 1.0],
+          **_NON_NEGATIVE),
+] + _COMMON_TAIL
+
+ITSM_SPECS = _COMMON_HEAD + [
+    _spec('mu', PER_JOINT, '1/m', 'Growth rate of theta when |s| > delta; theta never '
+          'decreases (17).', [0.02, 0.1], **_POSITIVE),
+    _spec('delta', PER_JOINT, 'rad/s', 'Dead band on |s| below which theta holds.',
+          [0.035, 0.04], **_POSITIVE),
+    _spec('theta0', PER_JOINT, '-', 'Initial theta.', [4.0, 3.0], **_NON_NEGATIVE),
+    _spec('k1', PER_JOINT, '1/s', 'Constant manifold gain of (18).', [0.2, 0.4], **_POSITIVE),
+    _spec('k3', PER_JOINT, 'rad/s^2', 'Base switching gain, A_hat = k3 (1 + k4 theta).',
+          [0.5, 0.5], **_NON_NEGATIVE),
+    _spec('k4', PER_JOINT, '-', 'Adaptive share of the switching gain.', [1.0, 1.0],
+          **_NON_NEGATIVE),
+] + _COMMON_TAIL
+
+SPECS = {'aitsm': AITSM_SPECS, 'itsm': ITSM_SPECS}
+
+
+def _format_value(value):
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    return repr(value)
+
+
+def _parse_names(spec, value):
+    if isinstance(value, str) or not hasattr(value, '__iter__'):
+        raise ValueError(f'parameter {spec.name!r} = {_format_value(value)}: expected a list '
+                         'of joint names')
+    names = tuple(value)
+    if not names or not all(isinstance(n, str) and n for n in names):
+        raise ValueError(f'parameter {spec.name!r} = {_format_value(value)}: expected a '
+                         'non-empty list of non-empty strings')
+    if len(set(names)) != len(names):
+        raise ValueError(f'parameter {spec.name!r} = {_format_value(value)}: joint names '
+                         'must be distinct')
+    return names
+
+
+def _parse_number(spec, value):
+    # bool is an int subclass; a YAML 'true' is a typo, not 1.0.
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f'parameter {spec.name!r} = {_format_value(value)}: expected a '
+                         f'number in {spec.range_text()} [{spec.unit}]')
+    x = float(value)
+    if not math.isfinite(x) or not spec.in_range(np.asarray(x)):
+        raise ValueError(f'parameter {spec.name!r} = {_format_value(value)} is out of '
+                         f'range: must be in {spec.range_text()} [{spec.unit}]')
+    return x
+
+
+def _parse_per_joint(spec, value, n_joints):
+    expected = f'a list of {n_joints} numbers, each in {spec.range_text()} [{spec.unit}]'
+    if isinstance(value, (str, bytes, bool)) or not hasattr(value, '__len__'):
+        raise ValueError(f'parameter {spec.name!r} = {_format_value(value)}: expected '
+                         f'{expected}')
+    items = list(value)
+    if any(isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating))
+           for v in items):
+        raise ValueError(f'parameter {spec.name!r} = {_format_value(value)}: expected '
+                         f'{expected}')
+    if len(items) != n_joints:
+        raise ValueError(f'parameter {spec.name!r} = {_format_value(value)} has '
+                         f'{len(items)} values, expected {n_joints} (one per joint)')
+    x = np.array(items, dtype=float)
+    if not np.all(np.isfinite(x)) or not np.all(spec.in_range(x)):
+        raise ValueError(f'parameter {spec.name!r} = {_format_value(value)} is out of '
+                         f'range: each value must be in {spec.range_text()} [{spec.unit}]')
+    x.setflags(write=False)
+    return x
+
+
+def parse_parameters(kind, params):
+    """Check a parameter mapping against the spec table of ``kind``.
+
+    Parameters
+    ----------
+    kind : {'aitsm', 'itsm'}
+    params : mapping
+        Must hold every key of the spec table; other keys are ignored (a params file also
+        holds the node's own settings such as ``rate_hz``).
+
+    Returns
+    -------
+    dict
+        Parsed values: tuples of names, floats, read-only ``(n,)`` float ndarrays.
+
+    Raises
+    ------
+    ValueError
+        Naming the first missing or invalid key, its value and the valid range.
+    """
+    try:
+        specs = SPECS[kind]
+    except KeyError:
+        raise ValueError(f'unknown controller kind {kind!r}: expected one of '
+                         f'{sorted(SPECS)}') from None
+    missing = [s.name for s in specs if s.name not in params]
+    if missing:
+        raise ValueError(f'missing parameter(s) {", ".join(map(repr, missing))} for '
+                         f'controller kind {kind!r}')
+    names = _parse_names(_JOINT_NAMES, params['joint_names'])
+    parsed = {'joint_names': names}
+    for spec in specs:
+        if spec.kind == SCALAR:
+            parsed[spec.name] = _parse_number(spec, params[spec.name])
+        elif spec.kind == PER_JOINT:
+            parsed[spec.name] = _parse_per_joint(spec, params[spec.name], len(names))
+    return parsed
+
+
+def _check_common(g, dt):
+    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0):
+        raise ValueError(f'sample period dt = {dt!r}: must be a positive number [s]')
+    d = round(g.eta / dt)
+    if d < 1 or abs(d * dt - g.eta) > 1e-9 * max(1.0, g.eta / dt) * dt:
+        raise ValueError(f"parameter 'eta' = {g.eta!r} is out of range: must be a "
+                         f'positive whole multiple of the sample period dt = {dt!r} s')
+    nyquist = 0.5 / dt
+    for name in ('velocity_cutoff_hz', 'acceleration_cutoff_hz'):
+        fc = getattr(g, name)
+        if fc >= nyquist:
+            raise ValueError(f'parameter {name!r} = {fc!r} is out of range: must be 0 (off) '
+                             f'or below the Nyquist frequency {nyquist:g} Hz')
+
+
+class _GainsBase:
+    """Behaviour shared by both gain classes (a mixin of frozen dataclasses)."""
+
+    kind = ''
+
+    @classmethod
+    def from_mapping(cls, params, dt):
+        """Build validated gains from a ``ros__parameters`` mapping.
+
+        Parameters
+        ----------
+        params : mapping
+            Keys of :data:`SPECS` ``[cls.kind]``; others are ignored.
+        dt : float
+            Sample period [s] the law runs at (``eta`` must be a multiple of it).
+
+        Raises
+        ------
+        ValueError
+            Naming the offending parameter, its value and the valid range.
+        """
+        parsed = parse_parameters(cls.kind, params)
+        gains = cls(dt=float(dt), **parsed)
+        gains.check()
+        return gains
+
+    @property
+    def n_joints(self):
+        """Number of joints."""
+        return len(self.joint_names)
+
+    @property
+    def gamma2(self):
+        """``gamma2 = gamma1 / (2 - gamma1)`` (6)."""
+        return self.gamma1 / (2.0 - self.gamma1)
+
+    @property
+    def delay_ticks(self):
+        """TDE delay in samples, ``d = round(eta / dt)``."""
+        return round(self.eta / self.dt)
+
+    def to_mapping(self):
+        """The gains as plain Python values (lists, floats), keyed like a params file."""
+        out = {}
+        for f in fields(self):
+            if f.name == 'dt':
+                continue
+            v = getattr(self, f.name)
+            out[f.name] = list(v) if isinstance(v, tuple) else (
+                v.tolist() if isinstance(v, np.ndarray) else v)
+        return out
+
+    def replace(self, **changes):
+        """A validated copy with some parameters changed (same rules as :meth:`from_mapping`)."""
+        params = self.to_mapping()
+        params.update(changes)
+        return type(self).from_mapping(params, self.dt)
+
+
+@dataclass(frozen=True, eq=False)
+class AitsmGains(_GainsBase):
+    """Gains of the TDE-AITSM law, eqs. (6)-(15); see :data:`AITSM_SPECS` for each field.
+
+    Per-joint fields are read-only ``(n,)`` float ndarrays. Build with :meth:`from_mapping`.
+    """
+
+    kind = 'aitsm'
+    dt: float
+    joint_names: tuple
+    alpha: np.ndarray
+    beta: np.ndarray
+    gamma1: float
+    rho1: np.ndarray
+    rho2: np.ndarray
+    mu1: np.ndarray
+    mu2: np.ndarray
+    theta_max: np.ndarray
+    delta: np.ndarray
+    theta0: np.ndarray
+    k1: np.ndarray
+    k2: np.ndarray
+    k3: np.ndarray
+    k4: np.ndarray
+    m_bar: np.ndarray
+    eta: float
+    boundary: np.ndarray
+    effort_limit: np.ndarray
+    velocity_cutoff_hz: float
+    acceleration_cutoff_hz: float
+    # 'lambda' is a Python keyword: the field is lam, the parameter name stays 'lambda'.
+    lam: float = 0.8
+
+    def __init__(self, dt, joint_names, **values):
+        object.__setattr__(self, 'dt', dt)
+        object.__setattr__(self, 'joint_names', joint_names)
+        object.__setattr__(self, 'lam', values.pop('lambda', values.pop('lam', None)))
+        for k, v in values.items():
+            object.__setattr__(self, k, v)
+
+    def check(self):
+        """Cross-parameter rules of (9): mu2 > mu1, 0 <= theta0 <= theta_max; eta, cutoffs."""
+        _check_common(self, self.dt)
+        if np.any(self.mu2 <= self.mu1):
+            raise ValueError(f"parameter 'mu2' = {self.mu2.tolist()!r} is out of range: "
+                             f'must satisfy mu2 > mu1 > 0 per joint (mu1 = '
+                             f'{self.mu1.tolist()!r})')
+        if np.any(self.theta0 > self.theta_max):
+            raise ValueError(f"parameter 'theta0' = {self.theta0.tolist()!r} is out of "
+                             f'range: must satisfy 0 <= theta0 <= theta_max per joint '
+                             f'(theta_max = {self.theta_max.tolist()!r})')
+
+    def to_mapping(self):
+        out = super().to_mapping()
+        out['lambda'] = out.pop('lam')
+        return out
+
+
+@dataclass(frozen=True, eq=False)
+class ItsmGains(_GainsBase):
+    """Gains of Controller 2, our reading of [52] with TDE (DESIGN section 2).
+
+    See :data:`ITSM_SPECS` for each field. Build with :meth:`from_mapping`.
+    """
+
+    kind = 'itsm'
+    dt: float
+    joint_names: tuple
+    alpha: np.ndarray
+    beta: np.ndarray
+    gamma1: float
+    rho1: np.ndarray
+    mu: np.ndarray
+    delta: np.ndarray
+    theta0: np.ndarray
+    k1: np.ndarray
+    k3: np.ndarray
+    k4: np.ndarray
+    m_bar: np.ndarray
+    eta: float
+    boundary: np.ndarray
+    effort_limit: np.ndarray
+    velocity_cutoff_hz: float
+    acceleration_cutoff_hz: float
+
+    def check(self):
+        """Cross-parameter rules: eta a multiple of dt, cutoffs below Nyquist."""
+        _check_common(self, self.dt)
+
+
+GAIN_CLASSES = {'aitsm': AitsmGains, 'itsm': ItsmGains}
+
+
+def make_gains(kind, params, dt):
+    """Validated gains of controller ``kind`` from a ``ros__parameters`` mapping."""
+    if kind not in GAIN_CLASSES:
+        raise ValueError(f'unknown controller kind {kind!r}: expected one of '
+                         f'{sorted(GAIN_CLASSES)}')
+    return GAIN_CLASSES[kind].from_mapping(params, dt)

@@ -1,0 +1,352 @@
+"""The discrete-time TDE-AITSM law and Controller 2, exactly as DESIGN sections 1 and 2.
+
+Both laws share the parts that are not the paper's contribution: the finite-difference
+velocity, the time-delay estimate (14) with its history buffers, the optional low-pass
+filters and the output clip. They differ in the manifold gain, the adaptive law and the
+reaching law.
+
+The per-tick arithmetic is written joint by joint in scalar form and compiled with numba:
+on a 2-joint arm a tick is some 80 element-wise operations, and numpy's per-call overhead
+(about 0.25 us each on 2-element arrays) would make it 25-30 us; compiled, it is a few
+microseconds, which leaves the 1 kHz loop its slack. ``test/reference_law.py`` is an
+independent plain-numpy transcription of DESIGN section 1 that the tests compare against.
+
+The core takes values and a sample period and returns values; it knows nothing of ROS.
+"""
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .functions import lowpass_coefficient
+from .gains import AitsmGains, ItsmGains
+
+# Rows of the packed state array S (n_state, n).
+_S_INTEGRAL, _S_THETA, _S_DQ_FILT, _S_DDQ_FILT = range(4)
+
+# Rows of the packed diagnostics array D (len(DIAGNOSTIC_NAMES), n), written every tick.
+DIAGNOSTIC_NAMES = ('e', 'de', 's', 'theta', 'k_hat', 'rho3_hat', 'k_hat_dot', 'psi', 'u',
+                    'w_hat', 'ddq_delayed', 'tau_raw', 'tau', 'integral')
+(_D_E, _D_DE, _D_S, _D_THETA, _D_K_HAT, _D_RHO3, _D_K_HAT_DOT, _D_PSI, _D_U, _D_W_HAT,
+ _D_DDQ, _D_TAU_RAW, _D_TAU, _D_INTEGRAL) = range(len(DIAGNOSTIC_NAMES))
+
+# Rows of the packed gain arrays (n_gains, n); scalars are passed separately.
+_COMMON_ROWS = ('alpha', 'beta', 'rho1', 'm_bar', 'effort_limit', 'boundary', 'k1', 'k3',
+                'k4', 'delta')
+_AITSM_ROWS = _COMMON_ROWS + ('rho2', 'mu1', 'mu2', 'theta_max', 'k2')
+_ITSM_ROWS = _COMMON_ROWS + ('mu',)
+(_G_ALPHA, _G_BETA, _G_RHO1, _G_M_BAR, _G_LIMIT, _G_BOUNDARY, _G_K1, _G_K3, _G_K4,
+ _G_DELTA) = range(len(_COMMON_ROWS))
+_G_RHO2, _G_MU1, _G_MU2, _G_THETA_MAX, _G_K2 = range(len(_COMMON_ROWS), len(_AITSM_ROWS))
+_G_MU = len(_COMMON_ROWS)
+
+
+@njit(cache=True, inline='always')
+def _sig(x, p):
+    # sig(x)^p = |x|^p sign(x), notation below (6).
+    return math.copysign(abs(x) ** p, x) if x != 0.0 else 0.0
+
+
+@njit(cache=True, inline='always')
+def _sat(x):
+    return min(max(x, -1.0), 1.0)
+
+
+@njit(cache=True, inline='always')
+def _sign(x):
+    return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
+
+
+@njit(cache=True, inline='always')
+def _front(j, q, qd, dqd, G, S, D, q_hist, i1, first, a_vel, dt, gamma1, gamma2):
+    """Steps 1-3 for joint j: errors, velocity, integrand and its integral."""
+    e = qd[j] - q[j]
+    dq = 0.0 if first else (q[j] - q_hist[i1, j]) / dt
+    if a_vel != 1.0:  # a = 1 means the filter is off: y = x exactly
+        dq = S[_S_DQ_FILT, j] + a_vel * (dq - S[_S_DQ_FILT, j])
+    S[_S_DQ_FILT, j] = dq
+    de = dqd[j] - dq
+    integrand = G[_G_ALPHA, j] * _sig(de, gamma1) + G[_G_BETA, j] * _sig(e, gamma2)
+    integral = S[_S_INTEGRAL, j] + dt * integrand
+    S[_S_INTEGRAL, j] = integral
+    D[_D_E, j] = e
+    D[_D_DE, j] = de
+    D[_D_INTEGRAL, j] = integral
+    return de, integrand, integral
+
+
+@njit(cache=True, inline='always')
+def _back(j, u, q, G, S, D, q_hist, tau_hist, i_d, i_2d, i_tau, a_acc, inv_eta_sq):
+    """Steps 9-10 for joint j: TDE (14) and the clipped torque (15); returns tau."""
+    ddq = (q[j] - 2.0 * q_hist[i_d, j] + q_hist[i_2d, j]) * inv_eta_sq
+    if a_acc != 1.0:
+        ddq = S[_S_DDQ_FILT, j] + a_acc * (ddq - S[_S_DDQ_FILT, j])
+    S[_S_DDQ_FILT, j] = ddq
+    m_bar = G[_G_M_BAR, j]
+    w_hat = tau_hist[i_tau, j] - m_bar * ddq
+    raw = m_bar * u + w_hat
+    limit = G[_G_LIMIT, j]
+    # An overflowed state (never a finite measurement of a sane arm) commands zero, not NaN.
+    tau = min(max(raw, -limit), limit) if math.isfinite(raw) else 0.0
+    # The estimator must see the torque that was applied: the clipped value is stored.
+    tau_hist[i_tau, j] = tau
+    q_hist[i_2d, j] = q[j]
+    D[_D_U, j] = u
+    D[_D_W_HAT, j] = w_hat
+    D[_D_DDQ, j] = ddq
+    D[_D_TAU_RAW, j] = raw
+    D[_D_TAU, j] = tau
+    return tau
+
+
+@njit(cache=True)
+def _aitsm_tick(q, qd, dqd, ddqd, G, S, D, q_hist, tau_hist, k, first, a_vel, a_acc, dt, d,
+                gamma1, gamma2, lam, out):
+    n2 = 2 * d
+    i1, i_d, i_2d, i_tau = (k - 1) % n2, (k - d) % n2, k % n2, k % d
+    inv_eta_sq = 1.0 / ((d * dt) * (d * dt))
+    for j in range(q.shape[0]):
+        de, integrand, integral = _front(j, q, qd, dqd, G, S, D, q_hist, i1, first, a_vel,
+                                         dt, gamma1, gamma2)
+        k1, k2, theta_max = G[_G_K1, j], G[_G_K2, j], G[_G_THETA_MAX, j]
+        theta_prev = S[_S_THETA, j]
+        # 4. Manifold (6) with the gain of the previous tick.
+        s = de + k1 * (1.0 + k2 * theta_prev) * integral
+        abs_s = abs(s)
+        # 5. Adaptive law (9): at or beyond a bound, move towards theta_max / 2.
+        if theta_prev >= theta_max or theta_prev <= 0.0:
+            theta_dot = G[_G_MU1, j] * abs_s * _sign(0.5 * theta_max - theta_prev)
+        elif abs_s > G[_G_DELTA, j]:
+            theta_dot = G[_G_MU1, j] * abs_s
+        else:
+            theta_dot = -G[_G_MU2, j] * abs_s
+        theta = min(max(theta_prev + dt * theta_dot, 0.0), theta_max)
+        S[_S_THETA, j] = theta
+        # 6. Adaptive gains (10) and the rate of k_hat.
+        k_hat = k1 * (1.0 + k2 * theta)
+        rho3_hat = G[_G_K3, j] * (1.0 + G[_G_K4, j] * theta)
+        k_hat_dot = k1 * k2 * (theta - theta_prev) / dt
+        # 7. psi (12).
+        psi = k_hat * integrand + k_hat_dot * integral
+        # 8. Combined reaching law (8) in (11); sat(s/boundary) replaces sgn(s).
+        u = (ddqd[j] + psi + G[_G_RHO1, j] * s + G[_G_RHO2, j] * _sig(s, lam)
+             + rho3_hat * _sat(s / G[_G_BOUNDARY, j]))
+        D[_D_S, j] = s
+        D[_D_THETA, j] = theta
+        D[_D_K_HAT, j] = k_hat
+        D[_D_RHO3, j] = rho3_hat
+        D[_D_K_HAT_DOT, j] = k_hat_dot
+        D[_D_PSI, j] = psi
+        out[j] = _back(j, u, q, G, S, D, q_hist, tau_hist, i_d, i_2d, i_tau, a_acc,
+                       inv_eta_sq)
+
+
+@njit(cache=True)
+def _itsm_tick(q, qd, dqd, ddqd, G, S, D, q_hist, tau_hist, k, first, a_vel, a_acc, dt, d,
+               gamma1, gamma2, lam, out):
+    n2 = 2 * d
+    i1, i_d, i_2d, i_tau = (k - 1) % n2, (k - d) % n2, k % n2, k % d
+    inv_eta_sq = 1.0 / ((d * dt) * (d * dt))
+    for j in range(q.shape[0]):
+        de, integrand, integral = _front(j, q, qd, dqd, G, S, D, q_hist, i1, first, a_vel,
+                                         dt, gamma1, gamma2)
+        k1 = G[_G_K1, j]
+        # Manifold (18) with the constant gain k1.
+        s = de + k1 * integral
+        abs_s = abs(s)
+        # Monotone adaptation (17) with a dead zone: theta grows when |s| > delta, else holds.
+        theta = S[_S_THETA, j]
+        if abs_s > G[_G_DELTA, j]:
+            theta = theta + dt * G[_G_MU, j] * abs_s
+        S[_S_THETA, j] = theta
+        a_hat = G[_G_K3, j] * (1.0 + G[_G_K4, j] * theta)
+        psi = k1 * integrand
+        u = ddqd[j] + psi + G[_G_RHO1, j] * s + a_hat * _sat(s / G[_G_BOUNDARY, j])
+        D[_D_S, j] = s
+        D[_D_THETA, j] = theta
+        D[_D_K_HAT, j] = k1
+        D[_D_RHO3, j] = a_hat
+        D[_D_K_HAT_DOT, j] = 0.0
+        D[_D_PSI, j] = psi
+        out[j] = _back(j, u, q, G, S, D, q_hist, tau_hist, i_d, i_2d, i_tau, a_acc,
+                       inv_eta_sq)
+
+
+class _TdeLaw:
+    """History, filters, TDE (14) and the output clip shared by both laws."""
+
+    gains_class = None
+    _rows = ()
+    _tick = None
+
+    def __init__(self, gains):
+        if not isinstance(gains, self.gains_class):
+            raise TypeError(f'{type(self).__name__} needs {self.gains_class.__name__}, got '
+                            f'{type(gains).__name__}')
+        self.dt = gains.dt
+        self.n_joints = n = gains.n_joints
+        self.d = d = gains.delay_ticks
+        # Ring buffers: q[k-1] .. q[k-2d] at slot (k-i) mod 2d, tau[k-1] .. tau[k-d] at
+        # slot (k-i) mod d.
+        self._q_hist = np.zeros((2 * d, n))
+        self._tau_hist = np.zeros((d, n))
+        self._state = np.zeros((4, n))
+        self._diag = np.zeros((len(DIAGNOSTIC_NAMES), n))
+        self._install(gains)
+        self.reset(np.zeros(n))
+
+    def _install(self, gains):
+        self._gains = gains
+        self._packed = np.ascontiguousarray(
+            np.stack([getattr(gains, name) for name in self._rows]), dtype=np.float64)
+        self._a_vel = lowpass_coefficient(gains.velocity_cutoff_hz, self.dt)
+        self._a_acc = lowpass_coefficient(gains.acceleration_cutoff_hz, self.dt)
+        self._lam = getattr(gains, 'lam', 0.5)  # unused by Controller 2
+
+    @property
+    def gains(self):
+        """The gain object in force (immutable; replace it with :meth:`set_gains`)."""
+        return self._gains
+
+    def set_gains(self, gains):
+        """Swap in a new gain object between ticks; the law's state carries over.
+
+        Parameters
+        ----------
+        gains : AitsmGains or ItsmGains
+            Same kind, joint names, ``dt`` and ``eta`` as the gains in force: those fix the
+            size of the history buffers.
+
+        Raises
+        ------
+        TypeError, ValueError
+            If the kind or the structure differs; the gains in force stay.
+        """
+        if not isinstance(gains, self.gains_class):
+            raise TypeError(f'expected {self.gains_class.__name__}, got {type(gains).__name__}')
+        old = self._gains
+        for name in ('joint_names', 'dt', 'eta'):
+            if getattr(gains, name) != getattr(old, name):
+                raise ValueError(f'parameter {name!r} cannot change while running '
+                                 f'({getattr(old, name)!r} -> {getattr(gains, name)!r})')
+        self._install(gains)
+        if hasattr(gains, 'theta_max'):
+            # A smaller theta_max must not leave theta outside the new bounds.
+            np.clip(self._state[_S_THETA], 0.0, gains.theta_max, out=self._state[_S_THETA])
+
+    def reset(self, q0):
+        """Clear the history as DESIGN section 1 says.
+
+        ``q[k<0] = q0``, ``tau[k<0] = 0``, integral 0, ``theta = theta0``, filter states 0;
+        the first tick after a reset takes ``dq = 0``.
+
+        Parameters
+        ----------
+        q0 : (n,) array_like [rad]
+        """
+        q0 = self._vector(q0, 'q0')
+        self._q_hist[:] = q0
+        self._tau_hist[:] = 0.0
+        self._state[:] = 0.0
+        self._state[_S_THETA] = self._gains.theta0
+        self._diag[:] = 0.0
+        self._k = 0
+        self._first = True
+
+    def _vector(self, x, name):
+        x = np.asarray(x, dtype=np.float64)
+        if x.shape != (self.n_joints,):
+            raise ValueError(f'{name} has shape {x.shape}, expected ({self.n_joints},)')
+        return x
+
+    def step(self, q, qd, dqd, ddqd):
+        """Run one tick of the law.
+
+        Parameters
+        ----------
+        q : (n,) array_like [rad]
+            Measured joint positions q[k].
+        qd, dqd, ddqd : (n,) array_like [rad, rad/s, rad/s^2]
+            Reference position, velocity and acceleration at tick k.
+
+        Returns
+        -------
+        tau : (n,) ndarray [N m]
+            Joint torque command, finite and within ``+-effort_limit``.
+
+        Raises
+        ------
+        ValueError
+            If an input does not have shape ``(n,)``.
+        """
+        tau = np.empty(self.n_joints)
+        g = self._gains
+        self._tick(
+            self._vector(q, 'q'), self._vector(qd, 'qd'), self._vector(dqd, 'dqd'),
+            self._vector(ddqd, 'ddqd'), self._packed, self._state, self._diag, self._q_hist,
+            self._tau_hist, self._k, self._first, self._a_vel, self._a_acc, self.dt, self.d,
+            g.gamma1, g.gamma2, self._lam, tau)
+        self._k += 1
+        self._first = False
+        return tau
+
+    def diagnostics(self):
+        """Values after the last step (zeros before the first).
+
+        Returns
+        -------
+        dict of str to (n,) ndarray
+            ``e`` error [rad], ``de`` error rate [rad/s], ``s`` manifold [rad/s], ``theta``
+            adaptive variable, ``k_hat`` manifold gain [1/s], ``rho3_hat`` switching gain
+            [rad/s^2] (A_hat for Controller 2), ``k_hat_dot``, ``psi`` and ``u``
+            [rad/s^2], ``integral``, ``ddq_delayed`` [rad/s^2], ``w_hat`` TDE estimate,
+            ``tau_raw`` before the clip and ``tau`` after it [N m]; ``saturated`` (the clip
+            was active) and ``nonfinite`` (the law overflowed and commanded zero) flags.
+        """
+        out = {name: self._diag[i].copy() for i, name in enumerate(DIAGNOSTIC_NAMES)}
+        out['saturated'] = np.abs(out['tau_raw']) > self._gains.effort_limit
+        out['nonfinite'] = ~np.isfinite(out['tau_raw'])
+        return out
+
+
+class AitsmController(_TdeLaw):
+    """TDE-based adaptive integral terminal sliding mode control, eqs. (6)-(15).
+
+    Parameters
+    ----------
+    gains : AitsmGains
+
+    Examples
+    --------
+    >>> from aitsm_control.core import make_controller, load_params_file
+    >>> ctrl = make_controller('aitsm', load_params_file('config/aitsm.yaml'), 0.001)
+    >>> ctrl.reset([0.0, 0.0])
+    >>> tau = ctrl.step([0.0, 0.0], [0.01, 0.0], [0.0, 0.0], [0.0, 0.0])
+    """
+
+    gains_class = AitsmGains
+    _rows = _AITSM_ROWS
+    _tick = staticmethod(_aitsm_tick)
+
+
+class ItsmController(_TdeLaw):
+    """Controller 2: the ITSM law of [52] with TDE added, as DESIGN section 2 reads it.
+
+    Manifold (18) with the constant gain k1, ``s = de + k1*I``; ``u = ddqd + k1*g + rho1*s +
+    A_hat*sat(s/boundary)`` with ``A_hat = k3*(1 + k4*theta)`` and ``theta_dot = mu*|s|``
+    when ``|s| > delta``, else 0 (the monotone law (17) with a dead zone); then the same TDE
+    and output clip as :class:`AitsmController`. ``diagnostics()['k_hat']`` is the constant
+    k1 and ``'rho3_hat'`` is A_hat.
+
+    Parameters
+    ----------
+    gains : ItsmGains
+    """
+
+    gains_class = ItsmGains
+    _rows = _ITSM_ROWS
+    _tick = staticmethod(_itsm_tick)
+
+
+CONTROLLER_CLASSES = {'aitsm': AitsmController, 'itsm': ItsmController}

@@ -1,0 +1,56 @@
+# Simulated 2-DOF cable-driven arm (flexible-joint / Spong model, Wang et al. 2018 eqs. 1-3).
+# Read by aitsm_control.plant.load_simulator_params and by the simulator node.
+# Per-joint values are [joint1, joint2]. "paper" = stated in Wang et al. 2018 (Sec. IV),
+# "assumed" = DESIGN.md section 3 stand-in for the unpublished Polaris-I values.
+simulator:
+  ros__parameters:
+    # names of the two joints in JointState messages [-], assumed
+    joint_names: ['joint1', 'joint2']
+    # link lengths l1, l2 (joint to next joint / joint 2 to tip) [m], assumed
+    link_lengths: [0.35, 0.30]
+    # distance from each joint to its link's centre of mass [m], assumed (mid-link)
+    link_com: [0.175, 0.15]
+    # link masses [kg], paper
+    link_masses: [2.5, 1.2]
+    # link inertias about their centres of mass [kg*m^2], assumed (m*l^2/12)
+    link_inertias: [0.0255, 0.009]
+    # reflected motor inertia I of eq. 1, joint coordinates [kg*m^2], assumed (rotor x 33^2)
+    motor_inertia: [0.033, 0.033]
+    # motor viscous damping d_m of eq. 1 [N*m*s/rad], assumed
+    motor_damping: [0.3, 0.3]
+    # cable (joint) stiffness k_p of eq. 3 [N*m/rad], assumed
+    cable_stiffness: [1500.0, 800.0]
+    # cable (joint) damping k_d of eq. 3 [N*m*s/rad], assumed
+    cable_damping: [0.7, 0.4]
+    # link Coulomb friction f_c, smoothed as f_c*tanh(dq/v_s) [N*m], assumed
+    coulomb_friction: [0.3, 0.15]
+    # link viscous friction f_v [N*m*s/rad], assumed
+    viscous_friction: [0.1, 0.05]
+    # tanh smoothing velocity v_s of the Coulomb friction [rad/s], assumed
+    friction_velocity_scale: 0.01
+    # gravitational acceleration along -y, vertical plane [m/s^2], assumed
+    gravity: 9.81
+    # point payload at the tip of link 2 [kg], paper (0.5 in scenario two; 0 here)
+    payload_kg: 0.0
+    # clamp of the applied motor torque, joint side [N*m], assumed (1.27 N*m x 33 less losses)
+    effort_limit: [40.0, 40.0]
+    # RK4 integration step, must divide 1/rate_hz [s], assumed
+    integration_dt: 0.0001
+    # encoder quantization on the joint side, 0 = off [deg], paper (2000 P/R)
+    encoder_resolution_deg: 0.045
+    # std of Gaussian position noise added before quantization, 0 = off [rad], assumed
+    position_noise_std: 0.0
+    # command-to-application delay, 1 = a servo drive's one-sample delay [ticks], assumed
+    actuation_delay_ticks: 0
+    # constant disturbance torque tau_d of eq. 2 (subtracted on the link side) [N*m], assumed
+    disturbance_torque: [0.0, 0.0]
+    # amplitude of the sinusoidal part of tau_d [N*m], assumed
+    disturbance_amplitude: [0.0, 0.0]
+    # frequency of the sinusoidal part of tau_d [Hz], assumed
+    disturbance_frequency_hz: [0.0, 0.0]
+    # initial link angles q0, (5 deg, -5 deg) [rad], paper ("non-zero initial position")
+    initial_positions: [0.0872665, -0.0872665]
+    # seed of the measurement-noise generator [-], assumed
+    seed: 0
+    # control / simulation rate, paper (1 ms sampling) [Hz]
+    rate_hz: 1000.0
