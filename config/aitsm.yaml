@@ -1,11 +1,20 @@
 # TDE-AITSM (the proposed law, Wang et al. 2018), gains of Section IV-A for Polaris-I.
 # Use: ros2 run aitsm_control controller --ros-args --params-file config/aitsm.yaml
 # Every value below is the paper's unless marked "not in the paper".
-controller:
+# '/**/controller' = the node named controller in any namespace (e.g. namespace:=arm1);
+# a plain 'controller:' key would match /controller only and be ignored in a namespace.
+/**/controller:
   ros__parameters:
     controller_type: aitsm          # read-only: aitsm | itsm
     rate_hz: 1000.0                 # read-only: control rate [Hz] (paper: 1 ms sampling)
     joint_names: [joint1, joint2]   # read-only
+    command_format: joint_state     # read-only: joint_state = JointState on joint_commands,
+                                    # float64_multi_array = controller/commands (ros2_control)
+    # Built-in reference qd = offset + amplitude sin(2 pi t / period), paper Section IV-B;
+    # replaced by a JointTrajectory on controller/reference until controller/reset
+    reference_amplitude: [0.5235987755982988, 0.5235987755982988]  # [rad] 30 deg, assumed
+    reference_period: [40.0, 40.0]  # [s] paper: 40, 30 and 20 s
+    reference_offset: [0.0, 0.0]    # [rad]
     # Sliding manifold (6)
     alpha: [2.0, 2.0]
     beta: [1.0, 2.0]
@@ -30,5 +39,5 @@ controller:
     boundary: [0.06, 0.06]          # sat(s / boundary) replaces sgn(s), as in the paper
     # Not in the paper
     effort_limit: [40.0, 40.0]      # [N m] 1.27 N m motor x 33 reduction, less losses
-    velocity_cutoff_hz: 0.0         # 0 = filter off
-    acceleration_cutoff_hz: 0.0     # 0 = filter off
+    velocity_cutoff_hz: 10.0        # [Hz] not in the paper: see README "Filters"; 0 = off
+    acceleration_cutoff_hz: 10.0    # [Hz] not in the paper: see README "Filters"; 0 = off

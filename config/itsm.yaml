@@ -2,11 +2,20 @@
 # reading documented in the README. Same gains as the proposed law except mu, delta, theta0.
 # Use: ros2 run aitsm_control controller --ros-args --params-file config/itsm.yaml
 # Every value below is the paper's unless marked "not in the paper".
-controller:
+# '/**/controller' = the node named controller in any namespace (e.g. namespace:=arm1);
+# a plain 'controller:' key would match /controller only and be ignored in a namespace.
+/**/controller:
   ros__parameters:
     controller_type: itsm           # read-only: aitsm | itsm
     rate_hz: 1000.0                 # read-only: control rate [Hz] (paper: 1 ms sampling)
     joint_names: [joint1, joint2]   # read-only
+    command_format: joint_state     # read-only: joint_state = JointState on joint_commands,
+                                    # float64_multi_array = controller/commands (ros2_control)
+    # Built-in reference qd = offset + amplitude sin(2 pi t / period), paper Section IV-B;
+    # replaced by a JointTrajectory on controller/reference until controller/reset
+    reference_amplitude: [0.5235987755982988, 0.5235987755982988]  # [rad] 30 deg, assumed
+    reference_period: [40.0, 40.0]  # [s] paper: 40, 30 and 20 s
+    reference_offset: [0.0, 0.0]    # [rad]
     # ITSM manifold (18), constant gain k1
     alpha: [2.0, 2.0]
     beta: [1.0, 2.0]
@@ -25,5 +34,5 @@ controller:
     boundary: [0.06, 0.06]
     # Not in the paper
     effort_limit: [40.0, 40.0]      # [N m]
-    velocity_cutoff_hz: 0.0         # 0 = filter off
-    acceleration_cutoff_hz: 0.0     # 0 = filter off
+    velocity_cutoff_hz: 10.0        # [Hz] not in the paper: see README "Filters"; 0 = off
+    acceleration_cutoff_hz: 10.0    # [Hz] not in the paper: see README "Filters"; 0 = off

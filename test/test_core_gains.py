@@ -171,3 +171,21 @@ def test_non_numeric_yaml_value_is_named(tmp_path):
     path.write_text(text)
     with pytest.raises(ValueError, match=r"'k2' = \['five', 2.5\]"):
         make_controller('aitsm', load_params_file(path), DT)
+
+
+def test_params_file_wildcard_node_names(tmp_path):
+    path = tmp_path / 'wild.yaml'
+    path.write_text('/**:\n  ros__parameters: {use_sim_time: true, k1: [1.0, 1.0]}\n'
+                    '/**/controller:\n  ros__parameters: {k1: [0.2, 0.4]}\n'
+                    'simulator:\n  ros__parameters: {payload_kg: 0.5}\n')
+    assert load_params_file(path, 'controller') == {'use_sim_time': True, 'k1': [0.2, 0.4]}
+    assert load_params_file(path, 'simulator') == {'use_sim_time': True, 'k1': [1.0, 1.0],
+                                                   'payload_kg': 0.5}
+    with pytest.raises(ValueError, match="no entry for node 'recorder'"):
+        load_params_file(_write(tmp_path / 'one.yaml', 'simulator:\n  ros__parameters: {}\n'),
+                         'recorder')
+
+
+def _write(path, text):
+    path.write_text(text)
+    return path

@@ -326,3 +326,20 @@ def test_diagnostics_has_the_contract_keys():
     for key in ('s', 'theta', 'k_hat', 'rho3_hat', 'w_hat', 'tau'):
         assert d[key].shape == (2,)
     np.testing.assert_array_equal(d['k_hat'], [0.2, 0.4])
+
+
+def test_reset_with_a_holding_torque_starts_bumpless():
+    # With q constant and no error, the first command equals the torque the history was
+    # filled with: the law takes over the drive's holding torque instead of dropping to 0.
+    ctrl = make_controller('aitsm', paper('aitsm'), 0.001)
+    hold = np.array([10.15, 1.77])
+    q0 = np.array([0.1, -0.1])
+    ctrl.reset(q0, tau0=hold)
+    np.testing.assert_allclose(ctrl.step(q0, q0, [0.0, 0.0], [0.0, 0.0]), hold, rtol=1e-12)
+    ctrl.reset(q0)  # DESIGN's reset: tau[k<0] = 0
+    np.testing.assert_allclose(ctrl.step(q0, q0, [0.0, 0.0], [0.0, 0.0]), [0.0, 0.0],
+                               atol=1e-12)
+    ctrl.reset(q0, tau0=[100.0, -100.0])  # clipped to the limit
+    np.testing.assert_allclose(ctrl.step(q0, q0, [0.0, 0.0], [0.0, 0.0]), [40.0, -40.0])
+    with pytest.raises(ValueError, match='finite'):
+        ctrl.reset(q0, tau0=[np.nan, 0.0])

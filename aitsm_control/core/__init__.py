@@ -59,7 +59,8 @@ def load_params_file(path, node_name=None):
     ----------
     path : str or Path
     node_name : str, optional
-        Top-level key; default: the file's only top-level key.
+        Node whose parameters to read; entries for ``name``, ``/name``, ``/**/name`` and
+        ``/**`` all apply, as in ROS. Default: the file's only top-level entry.
 
     Returns
     -------
@@ -85,12 +86,22 @@ def load_params_file(path, node_name=None):
         if len(data) != 1:
             raise ValueError(f'{path}: holds nodes {sorted(data)}; name the one to read')
         node_name = next(iter(data))
-    if node_name not in data:
+        keys = [node_name]
+    else:
+        # ROS matches 'name', '/name', '/**/name' (any namespace) and '/**' (every node);
+        # the more specific entry wins where they overlap.
+        bare = node_name.rsplit('/', 1)[-1]
+        order = ['/**', f'/**/{bare}', bare, f'/{bare}', node_name]
+        keys = sorted((k for k in data if k in order), key=order.index)
+    if not keys:
         raise ValueError(f'{path}: no entry for node {node_name!r} (has {sorted(data)})')
-    entry = data[node_name]
-    if not isinstance(entry, dict) or not isinstance(entry.get('ros__parameters'), dict):
-        raise ValueError(f'{path}: {node_name!r} has no "ros__parameters" mapping')
-    return dict(entry['ros__parameters'])
+    params = {}
+    for key in keys:
+        entry = data[key]
+        if not isinstance(entry, dict) or not isinstance(entry.get('ros__parameters'), dict):
+            raise ValueError(f'{path}: {key!r} has no "ros__parameters" mapping')
+        params.update(entry['ros__parameters'])
+    return params
 
 
 __all__ = [

@@ -235,19 +235,31 @@ class _TdeLaw:
             # A smaller theta_max must not leave theta outside the new bounds.
             np.clip(self._state[_S_THETA], 0.0, gains.theta_max, out=self._state[_S_THETA])
 
-    def reset(self, q0):
+    def reset(self, q0, tau0=None):
         """Clear the history as DESIGN section 1 says.
 
-        ``q[k<0] = q0``, ``tau[k<0] = 0``, integral 0, ``theta = theta0``, filter states 0;
-        the first tick after a reset takes ``dq = 0``.
+        ``q[k<0] = q0``, ``tau[k<0] = tau0`` (0 by default), integral 0, ``theta = theta0``,
+        filter states 0; the first tick after a reset takes ``dq = 0``.
 
         Parameters
         ----------
         q0 : (n,) array_like [rad]
+            Joint positions the history is filled with.
+        tau0 : (n,) array_like [N m], optional
+            Torque the history is filled with, clipped to ``effort_limit``. DESIGN's reset
+            is ``tau0 = 0``. Passing the torque the drive is applying when the law takes
+            over (a holding torque against gravity) makes the start bumpless: with
+            ``tau0 = 0`` the first ticks command almost nothing and an arm that needs
+            10 N m to hold itself sags before TDE has caught up.
         """
         q0 = self._vector(q0, 'q0')
+        tau0 = np.zeros(self.n_joints) if tau0 is None else self._vector(tau0, 'tau0')
+        if not (np.all(np.isfinite(q0)) and np.all(np.isfinite(tau0))):
+            raise ValueError(f'reset needs finite values, got q0 = {q0.tolist()!r}, '
+                             f'tau0 = {tau0.tolist()!r}')
+        limit = self._gains.effort_limit
         self._q_hist[:] = q0
-        self._tau_hist[:] = 0.0
+        self._tau_hist[:] = np.clip(tau0, -limit, limit)
         self._state[:] = 0.0
         self._state[_S_THETA] = self._gains.theta0
         self._diag[:] = 0.0

@@ -1,0 +1,229 @@
+"""The paper's run matrix (Section IV-B, DESIGN section 4) as data.
+
+Scenario one tracks a sinusoid of period T = 40, 30 and 20 s with no payload; scenario two
+tracks T = 40 s with a 0.5 kg payload at the tip (the plant carries it, the controller is
+not told). Each is run with the proposed law (``aitsm``) and Controller 2 (``itsm``): eight
+runs. Every run lasts two periods and is scored over the second, ``[T, 2T)``, as the paper
+does, so that the start-up transient from the non-zero initial position (the simulator's
+``initial_positions``, (5 deg, -5 deg) by default) is not part of the metrics.
+
+The reference amplitude is not given in the paper; 30 deg per joint about 0 is the
+package's assumption (DESIGN section 4).
+
+This module never imports rclpy.
+
+Examples
+--------
+>>> from aitsm_control.scenarios import PAPER_MATRIX, select_runs
+>>> len(PAPER_MATRIX)
+8
+>>> [r.name for r in select_runs(controllers=['aitsm'], periods=[20])]
+['one_aitsm_T20']
+"""
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .core import CONTROLLER_KINDS, SinusoidReference
+
+#: Reference amplitude per joint [deg] (an assumption: the paper does not state it).
+DEFAULT_AMPLITUDE_DEG = (30.0, 30.0)
+
+#: Periods of scenario one [s], in the order of the paper's tables.
+SCENARIO_ONE_PERIODS_S = (40.0, 30.0, 20.0)
+
+#: Period [s] and tip payload [kg] of scenario two.
+SCENARIO_TWO_PERIOD_S = 40.0
+SCENARIO_TWO_PAYLOAD_KG = 0.5
+
+#: Scenario names of the matrix, in the paper's order.
+SCENARIOS = ('one', 'two')
+
+#: Display names of the laws, as the paper's tables call them.
+CONTROLLER_LABELS = {'aitsm': 'Proposed', 'itsm': 'Controller 2'}
+
+
+def _pair(value, name):
+    out = tuple(float(v) for v in np.broadcast_to(np.asarray(value, dtype=float), (2,)))
+    if not all(math.isfinite(v) for v in out):
+        raise ValueError(f'{name} = {value!r}: must be finite')
+    return out
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run of a trial: which law, which reference, which payload, how long.
+
+    Parameters
+    ----------
+    controller : {'aitsm', 'itsm'}
+        The proposed law or Controller 2.
+    scenario : str
+        ``'one'`` or ``'two'`` for the paper's matrix; any other non-empty name for a
+        custom run (tests, studies).
+    period_s : float
+        Period T of the sinusoidal reference [s], > 0.
+    payload_kg : float
+        Tip payload carried by the simulated arm [kg], >= 0. It replaces the simulator
+        file's ``payload_kg`` for this run.
+    amplitude_deg : (2,) tuple of float
+        Reference amplitude per joint [deg].
+    offset_deg : (2,) tuple of float
+        Reference offset per joint [deg].
+    n_periods : int
+        Length of the run in periods, >= 1. The metrics cover the last period.
+
+    Raises
+    ------
+    ValueError
+        A field out of range; the message names it.
+    """
+
+    controller: str
+    scenario: str
+    period_s: float
+    payload_kg: float = 0.0
+    amplitude_deg: tuple = field(default=DEFAULT_AMPLITUDE_DEG)
+    offset_deg: tuple = field(default=(0.0, 0.0))
+    n_periods: int = 2
+
+    def __post_init__(self):
+        if self.controller not in CONTROLLER_KINDS:
+            raise ValueError(f'controller = {self.controller!r}: must be one of '
+                             f'{", ".join(CONTROLLER_KINDS)}')
+        if not isinstance(self.scenario, str) or not self.scenario:
+            raise ValueError(f'scenario = {self.scenario!r}: must be a non-empty string')
+        period = float(self.period_s)
+        if not (math.isfinite(period) and period > 0.0):
+            raise ValueError(f'period_s = {self.period_s!r}: must be a finite number > 0 [s]')
+        payload = float(self.payload_kg)
+        if not (math.isfinite(payload) and payload >= 0.0):
+            raise ValueError(f'payload_kg = {self.payload_kg!r}: must be a finite number >= 0')
+        if isinstance(self.n_periods, bool) or int(self.n_periods) != self.n_periods \
+                or self.n_periods < 1:
+            raise ValueError(f'n_periods = {self.n_periods!r}: must be an integer >= 1')
+        object.__setattr__(self, 'period_s', period)
+        object.__setattr__(self, 'payload_kg', payload)
+        object.__setattr__(self, 'n_periods', int(self.n_periods))
+        object.__setattr__(self, 'amplitude_deg', _pair(self.amplitude_deg, 'amplitude_deg'))
+        object.__setattr__(self, 'offset_deg', _pair(self.offset_deg, 'offset_deg'))
+
+    @property
+    def name(self):
+        """Short identifier, e.g. ``'one_aitsm_T40'`` (used in file names and logs)."""
+        return f'{self.scenario}_{self.controller}_T{self.period_s:g}'
+
+    @property
+    def label(self):
+        """Human-readable description, e.g. ``'Proposed, scenario one, T = 40 s'``."""
+        load = f', {self.payload_kg:g} kg payload' if self.payload_kg else ''
+        return (f'{CONTROLLER_LABELS[self.controller]}, scenario {self.scenario}, '
+                f'T = {self.period_s:g} s{load}')
+
+    @property
+    def duration_s(self):
+        """Length of the run [s]: ``n_periods * period_s``."""
+        return self.n_periods * self.period_s
+
+    @property
+    def window_s(self):
+        """Metric window ``(start, stop)`` [s]: the last period, ``[(n-1) T, n T)``."""
+        return ((self.n_periods - 1) * self.period_s, self.n_periods * self.period_s)
+
+    def reference(self):
+        """The sinusoidal reference of this run (rad units).
+
+        Returns
+        -------
+        SinusoidReference
+            ``qd_i(t) = offset_i + amplitude_i sin(2 pi t / T)``.
+        """
+        return SinusoidReference(np.radians(self.amplitude_deg), self.period_s,
+                                 np.radians(self.offset_deg))
+
+    def metadata(self):
+        """The run's description as a plain dict (goes into every run record)."""
+        return {
+            'name': self.name,
+            'controller': self.controller,
+            'scenario': self.scenario,
+            'period_s': self.period_s,
+            'payload_kg': self.payload_kg,
+            'amplitude_deg': list(self.amplitude_deg),
+            'offset_deg': list(self.offset_deg),
+            'n_periods': self.n_periods,
+            'duration_s': self.duration_s,
+            'window_s': list(self.window_s),
+        }
+
+
+def _build_matrix():
+    runs = []
+    for period in SCENARIO_ONE_PERIODS_S:
+        for kind in ('aitsm', 'itsm'):
+            runs.append(RunSpec(kind, 'one', period, 0.0))
+    for kind in ('aitsm', 'itsm'):
+        runs.append(RunSpec(kind, 'two', SCENARIO_TWO_PERIOD_S, SCENARIO_TWO_PAYLOAD_KG))
+    return tuple(runs)
+
+
+#: The eight runs of the paper's Section IV-B, in the order of its tables.
+PAPER_MATRIX = _build_matrix()
+
+#: Every period that occurs in the matrix [s].
+MATRIX_PERIODS_S = tuple(sorted({r.period_s for r in PAPER_MATRIX}, reverse=True))
+
+
+def select_runs(controllers=None, periods=None, scenarios=None):
+    """The part of :data:`PAPER_MATRIX` that matches every given filter.
+
+    Parameters
+    ----------
+    controllers : iterable of str, optional
+        Subset of ``('aitsm', 'itsm')``; default both.
+    periods : iterable of float, optional
+        Subset of :data:`MATRIX_PERIODS_S` [s]; default all.
+    scenarios : iterable of str, optional
+        Subset of ``('one', 'two')``; default both.
+
+    Returns
+    -------
+    tuple of RunSpec
+        In matrix order.
+
+    Raises
+    ------
+    ValueError
+        An unknown controller, period or scenario, or filters that leave no run (e.g.
+        scenario two, which has only T = 40 s, with T = 20 s).
+    """
+    if controllers is not None:
+        controllers = set(controllers)
+        bad = sorted(controllers - set(CONTROLLER_KINDS))
+        if bad:
+            raise ValueError(f'unknown controller(s) {", ".join(bad)}: choose from '
+                             f'{", ".join(CONTROLLER_KINDS)}')
+    if scenarios is not None:
+        scenarios = set(scenarios)
+        bad = sorted(scenarios - set(SCENARIOS))
+        if bad:
+            raise ValueError(f'unknown scenario(s) {", ".join(bad)}: choose from '
+                             f'{", ".join(SCENARIOS)}')
+    if periods is not None:
+        periods = {float(p) for p in periods}
+        bad = sorted(periods - set(MATRIX_PERIODS_S))
+        if bad:
+            raise ValueError(
+                f'period(s) {", ".join(f"{p:g}" for p in bad)} s not in the run matrix: '
+                f'choose from {", ".join(f"{p:g}" for p in MATRIX_PERIODS_S)}')
+    runs = tuple(r for r in PAPER_MATRIX
+                 if (controllers is None or r.controller in controllers)
+                 and (periods is None or r.period_s in periods)
+                 and (scenarios is None or r.scenario in scenarios))
+    if not runs:
+        raise ValueError('no run of the matrix matches: scenario one has T = '
+                         f'{", ".join(f"{p:g}" for p in SCENARIO_ONE_PERIODS_S)} s, scenario '
+                         f'two only T = {SCENARIO_TWO_PERIOD_S:g} s')
+    return runs

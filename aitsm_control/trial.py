@@ -1,0 +1,270 @@
+"""``trial``: run the paper's comparison (Section IV-B) and write its tables and plots.
+
+Usage::
+
+    trial --mode offline --out DIR [--controller aitsm|itsm] [--period 40|30|20]
+          [--scenario one|two] [--aitsm-params PATH] [--itsm-params PATH]
+          [--sim-params PATH] [--jobs N] [--no-plots]
+
+``--controller``, ``--period`` and ``--scenario`` may be repeated or given as comma lists;
+together they pick part of the eight-run matrix (:data:`aitsm_control.scenarios.PAPER_MATRIX`),
+by default all of it. ``--mode offline`` simulates the arm in this process (and ``--jobs``
+worker processes), no ROS involved. ``--mode lockstep`` and ``--mode realtime`` will run the
+ROS nodes; they are not implemented yet and exit with status 2.
+
+Writes into DIR (created if missing; the outputs of an earlier trial there are
+overwritten): ``results.json``, ``report.md`` and PNG figures. Exit status: 0 done, 1 a run
+failed, 2 bad arguments or parameter files.
+
+Examples
+--------
+::
+
+    trial --mode offline --out /tmp/trial                     # the whole matrix
+    trial --out /tmp/t20 --period 20 --controller aitsm       # one run
+    python -m aitsm_control.trial --out /tmp/trial --jobs 1   # from a source tree
+"""
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+from .core import CONTROLLER_KINDS, load_params_file, trial_metrics
+from .offline import default_jobs, run_matrix
+from .plant import load_simulator_params
+from .report import LABELS, write_report
+from .scenarios import MATRIX_PERIODS_S, SCENARIOS, select_runs
+
+PACKAGE = 'aitsm_control'
+MODES = ('offline', 'lockstep', 'realtime')
+DEFAULT_CONFIG_FILES = {'aitsm': 'aitsm.yaml', 'itsm': 'itsm.yaml', 'simulator': 'simulator.yaml'}
+
+
+def find_config_file(name):
+    """Path of one of the package's parameter files.
+
+    Looks in the source tree first (``config/`` next to the ``aitsm_control`` package
+    directory), then in the installed share directory: ``ament_index_python`` if available,
+    else ``<prefix>/share/aitsm_control/config`` for every prefix of ``AMENT_PREFIX_PATH``
+    and for ``sys.prefix``.
+
+    Parameters
+    ----------
+    name : str
+        File name, e.g. ``'aitsm.yaml'``.
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    FileNotFoundError
+        Naming every place looked at.
+    """
+    tried = []
+    for path in _config_candidates(name):
+        if path.is_file():
+            return path
+        tried.append(str(path))
+    raise FileNotFoundError(f'parameter file {name} not found; looked at: '
+                            + ', '.join(dict.fromkeys(tried)))
+
+
+def _config_candidates(name):
+    """Where :func:`find_config_file` looks, in order (lazily: the first hit wins)."""
+    yield Path(__file__).resolve().parent.parent / 'config' / name
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        yield Path(get_package_share_directory(PACKAGE)) / 'config' / name
+    except (ImportError, LookupError, OSError):
+        # Not installed with ament, or AMENT_PREFIX_PATH unset: PackageNotFoundError is a
+        # KeyError (a LookupError), the unset variable an OSError.
+        pass
+    prefixes = [p for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
+    for prefix in prefixes + [sys.prefix]:
+        yield Path(prefix) / 'share' / PACKAGE / 'config' / name
+
+
+def load_controller_params(path, kind):
+    """``ros__parameters`` of a controller params file, checked against ``kind``.
+
+    The node is the file's only top-level key, or ``controller`` if it holds several.
+
+    Raises
+    ------
+    FileNotFoundError, ValueError
+        Missing or malformed file, or one written for the other law (``controller_type``).
+    """
+    try:
+        params = load_params_file(path)
+    except ValueError as exc:
+        if 'name the one to read' not in str(exc):
+            raise
+        params = load_params_file(path, 'controller')
+    declared = params.get('controller_type', kind)
+    if declared != kind:
+        raise ValueError(f'{path}: controller_type is {declared!r}, but it was given as the '
+                         f'{kind} parameter file')
+    return params
+
+
+def _split_list(values, cast=str):
+    out = []
+    for value in values or ():
+        out += [cast(v.strip()) for v in value.split(',') if v.strip()]
+    return out
+
+
+def _period(text):
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'not a number: {text!r}') from None
+    return value
+
+
+def build_parser():
+    """The argument parser of ``trial``."""
+    parser = argparse.ArgumentParser(
+        prog='trial',
+        description="Run the paper's comparison of the proposed TDE-AITSM law and Controller 2 "
+                    'on the run matrix (scenario one: T = 40, 30, 20 s; scenario two: 0.5 kg '
+                    'payload, T = 40 s) and write results.json, report.md and plots.')
+    parser.add_argument('--mode', choices=MODES, default='offline',
+                        help='offline: simulate without ROS (default); lockstep, realtime: '
+                             'through the ROS nodes (not implemented yet)')
+    parser.add_argument('--out', required=True, type=Path,
+                        help='output directory (created if missing; earlier outputs '
+                             'overwritten)')
+    parser.add_argument('--controller', action='append', metavar='KIND',
+                        help=f'law(s) to run: {", ".join(CONTROLLER_KINDS)}; repeatable or '
+                             'comma list (default both)')
+    parser.add_argument('--period', action='append', metavar='T',
+                        help='reference period(s) [s]: '
+                             f'{", ".join(f"{p:g}" for p in MATRIX_PERIODS_S)}; repeatable or '
+                             'comma list (default all)')
+    parser.add_argument('--scenario', action='append', metavar='NAME',
+                        help=f'scenario(s): {", ".join(SCENARIOS)}; repeatable or comma list '
+                             '(default both)')
+    for kind in CONTROLLER_KINDS:
+        parser.add_argument(f'--{kind}-params', type=Path, metavar='PATH',
+                            help=f"{LABELS[kind]} params file (default: the package's "
+                                 f'config/{DEFAULT_CONFIG_FILES[kind]})')
+    parser.add_argument('--sim-params', type=Path, metavar='PATH',
+                        help="simulated arm params file (default: the package's "
+                             'config/simulator.yaml)')
+    parser.add_argument('--jobs', type=int, default=None, metavar='N',
+                        help=f'worker processes (default: the CPU count, {default_jobs()} here)')
+    parser.add_argument('--no-plots', action='store_true', help='skip the PNG figures')
+    return parser
+
+
+def _summary_line(record):
+    m = record.meta
+    entry_rmse = _quick_rmse(record)
+    return (f'{record.name:18s} {LABELS[m["controller"]]:12s} RMSE '
+            f'{entry_rmse[0]:8.3f} / {entry_rmse[1]:8.3f} deg  '
+            f'({m["duration_s"]:g} s simulated in {m["wall_time_s"]:.1f} s)')
+
+
+def _quick_rmse(record):
+    s = record.series
+    start, stop = record.meta['window_s']
+    return trial_metrics(s['t'], s['q'], s['qd'], s['tau'], start, stop)['rmse_deg']
+
+
+def _progress(total_s):
+    """Callbacks (on_done, on_progress, close): a tqdm bar over simulated seconds on a
+    terminal, plain summary lines otherwise."""
+    if sys.stderr.isatty():
+        from tqdm import tqdm
+        bar = tqdm(total=total_s, unit='s', desc='simulated', file=sys.stderr,
+                   bar_format='{l_bar}{bar}| {n:.0f}/{total:.0f} s [{elapsed}<{remaining}]')
+
+        def on_done(record):
+            bar.write(_summary_line(record), file=sys.stderr)
+        return on_done, bar.update, bar.close
+
+    def on_done(record):
+        print(_summary_line(record), flush=True)
+    return on_done, None, lambda: None
+
+
+def _config(paths, controller_params, arm_params, specs):
+    config = {kind: dict(params) for kind, params in controller_params.items()}
+    config['simulator'] = arm_params.to_mapping()
+    config['paths'] = {key: str(path) for key, path in paths.items()}
+    amplitudes = sorted({tuple(s.amplitude_deg) for s in specs})
+    config['reference'] = {'amplitude_deg': [list(a) for a in amplitudes],
+                           'offset_deg': [list(o) for o in sorted({s.offset_deg for s in specs})],
+                           'n_periods': sorted({s.n_periods for s in specs})}
+    return config
+
+
+def main(argv=None):
+    """Entry point of the ``trial`` console script; returns the exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.mode != 'offline':
+        parser.exit(2, f'{parser.prog}: error: --mode {args.mode} is not implemented yet: it '
+                       'needs the ROS nodes (controller, simulator); use --mode offline\n')
+    try:
+        controllers = _split_list(args.controller) or None
+        scenarios = _split_list(args.scenario) or None
+        try:
+            periods = _split_list(args.period, _period) or None
+        except argparse.ArgumentTypeError as exc:
+            raise ValueError(f'--period: {exc}') from None
+        specs = select_runs(controllers, periods, scenarios)
+    except ValueError as exc:
+        parser.error(str(exc))
+    jobs = default_jobs() if args.jobs is None else args.jobs
+    if jobs < 1:
+        parser.error(f'--jobs {jobs}: must be >= 1')
+    if args.out.exists() and not args.out.is_dir():
+        parser.error(f'--out {args.out}: exists and is not a directory')
+
+    kinds = sorted({s.controller for s in specs}, key=CONTROLLER_KINDS.index)
+    paths = {}
+    try:
+        for kind in kinds:
+            given = getattr(args, f'{kind}_params')
+            paths[kind] = given or find_config_file(DEFAULT_CONFIG_FILES[kind])
+        paths['simulator'] = args.sim_params or find_config_file('simulator.yaml')
+        controller_params = {kind: load_controller_params(paths[kind], kind) for kind in kinds}
+        arm_params = load_simulator_params(paths['simulator'])
+    except (FileNotFoundError, ValueError) as exc:
+        parser.error(str(exc))
+
+    total_s = sum(s.duration_s for s in specs)
+    print(f'{len(specs)} run(s), {total_s:g} s simulated, {min(jobs, len(specs))} job(s); '
+          f'output in {args.out}', flush=True)
+    on_done, on_progress, close = _progress(total_s)
+    wall_start = time.perf_counter()
+    try:
+        records = run_matrix(specs, controller_params, arm_params, jobs=jobs, on_done=on_done,
+                             on_progress=on_progress)
+    except ValueError as exc:
+        close()
+        print(f'{parser.prog}: error: {exc}', file=sys.stderr)
+        return 1
+    close()
+    wall = time.perf_counter() - wall_start
+    timing = {'wall_s': wall, 'simulated_s': total_s, 'x_real_time': total_s / wall,
+              'jobs': min(jobs, len(specs))}
+    written = write_report(records, args.out, 'offline',
+                           _config(paths, controller_params, arm_params, specs), timing,
+                           plots=not args.no_plots)
+    out_paths = written['paths']
+    print(f'wrote {out_paths["results"]}, {out_paths["report"]} and '
+          f'{len(out_paths["plots"])} plot(s)')
+    print(f'matrix: {len(specs)} run(s), {total_s:g} s simulated in {wall:.1f} s wall '
+          f'({total_s / wall:.1f}x real time, {timing["jobs"]} job(s))')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,354 @@
+"""Offline trials: the run matrix, the simulated closed loop and the ``trial`` CLI."""
+
+import json
+import math
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from aitsm_control.core import load_params_file, make_controller
+from aitsm_control.offline import run_matrix, run_offline
+from aitsm_control.plant import FlexibleJointArm, load_simulator_params
+from aitsm_control.report import summarize_run
+from aitsm_control.scenarios import PAPER_MATRIX, RunSpec, select_runs
+from aitsm_control.trial import find_config_file, load_controller_params, main
+
+REPO = Path(__file__).resolve().parent.parent
+CONFIG = REPO / 'config'
+
+# Both low-pass filters at 10 Hz: with them off the shipped gains do not hold joint 2 of the
+# simulated arm (see test_shipped_config_short_run_tracks).
+FILTERS_10_HZ = {'velocity_cutoff_hz': 10.0, 'acceleration_cutoff_hz': 10.0}
+
+# A short run: 10 deg amplitude, T = 4 s, three periods (the start-up sag of joint 1 takes
+# some 8 s to recover, so the metric window is the third period).
+SHORT = {'period_s': 4.0, 'amplitude_deg': (10.0, 10.0), 'n_periods': 3}
+
+
+def _params(kind, **overrides):
+    params = load_params_file(CONFIG / f'{kind}.yaml')
+    params.update(overrides)
+    return params
+
+
+@pytest.fixture(scope='module')
+def arm_params():
+    return load_simulator_params(CONFIG / 'simulator.yaml')
+
+
+@pytest.fixture(scope='module')
+def short_records(arm_params):
+    return {kind: run_offline(RunSpec(kind, 'custom', **SHORT), _params(kind, **FILTERS_10_HZ),
+                              arm_params)
+            for kind in ('aitsm', 'itsm')}
+
+
+# ----------------------------------------------------------------------------- matrix
+
+
+def test_paper_matrix_is_the_papers_eight_runs():
+    got = [(r.controller, r.scenario, r.period_s, r.payload_kg) for r in PAPER_MATRIX]
+    expected = [(k, 'one', t, 0.0) for t in (40.0, 30.0, 20.0) for k in ('aitsm', 'itsm')]
+    expected += [(k, 'two', 40.0, 0.5) for k in ('aitsm', 'itsm')]
+    assert got == expected
+    for run in PAPER_MATRIX:
+        assert run.amplitude_deg == (30.0, 30.0)
+        assert run.offset_deg == (0.0, 0.0)
+        assert run.duration_s == 2 * run.period_s
+        assert run.window_s == (run.period_s, 2 * run.period_s)
+
+
+def test_select_runs_filters_and_refuses_empty_or_unknown():
+    assert [r.name for r in select_runs(['aitsm'], [20])] == ['one_aitsm_T20']
+    assert len(select_runs(scenarios=['two'])) == 2
+    assert len(select_runs(periods=[40.0])) == 4
+    with pytest.raises(ValueError, match='no run of the matrix matches'):
+        select_runs(periods=[20], scenarios=['two'])
+    with pytest.raises(ValueError, match=r'period\(s\) 25 s not in the run matrix'):
+        select_runs(periods=[25])
+    with pytest.raises(ValueError, match='unknown controller'):
+        select_runs(controllers=['pid'])
+    with pytest.raises(ValueError, match='unknown scenario'):
+        select_runs(scenarios=['three'])
+
+
+@pytest.mark.parametrize('field, value, message', [
+    ('controller', 'pid', 'controller'), ('period_s', 0.0, 'period_s'),
+    ('payload_kg', -1.0, 'payload_kg'), ('n_periods', 0, 'n_periods'),
+    ('amplitude_deg', (math.nan, 1.0), 'amplitude_deg'),
+])
+def test_run_spec_refuses_bad_fields(field, value, message):
+    fields = {'controller': 'aitsm', 'scenario': 'custom', 'period_s': 2.0}
+    fields[field] = value
+    with pytest.raises(ValueError, match=message):
+        RunSpec(**fields)
+
+
+# ----------------------------------------------------------------------------- closed loop
+
+
+@pytest.mark.parametrize('kind', ['aitsm', 'itsm'])
+def test_short_run_tracks_with_filters(short_records, kind):
+    record = short_records[kind]
+    summary = summarize_run(record)
+    # Bounds with margin: the runs give RMSE 0.14-0.48 deg and MAXE 0.26-0.78 deg.
+    assert max(summary['rmse_deg']) < 0.6
+    assert max(summary['maxe_deg']) < 1.5
+    tau = record.series['tau']
+    assert np.all(np.isfinite(tau))
+    assert np.all(np.abs(tau) <= np.asarray(record.meta['effort_limit']))
+    assert summary['saturation_fraction'] == [0.0, 0.0]
+    assert record.meta['nonfinite_ticks'] == 0
+
+
+@pytest.mark.parametrize('kind', ['aitsm', 'itsm'])
+def test_shipped_config_short_run_tracks(arm_params, kind):
+    record = run_offline(RunSpec(kind, 'custom', **SHORT), _params(kind), arm_params)
+    summary = summarize_run(record)
+    assert max(summary['maxe_deg']) < 1.5
+
+
+@pytest.mark.parametrize('kind', ['aitsm', 'itsm'])
+def test_filters_off_joint_2_is_unstable(arm_params, kind):
+    # Why the shipped configs turn the filters on (README "Filters"): with both off, the
+    # TDE loop of joint 2 is unstable on the default arm (its 49 Hz cable mode with
+    # cable_stiffness 800, cable_damping 0.4, m_bar 0.012 and eta 2 ms). If this starts
+    # failing, the plant or the law changed and the README's explanation is stale.
+    params = _params(kind)
+    params['velocity_cutoff_hz'] = params['acceleration_cutoff_hz'] = 0.0
+    summary = summarize_run(run_offline(RunSpec(kind, 'custom', **SHORT), params, arm_params))
+    assert summary['maxe_deg'][1] > 10.0
+
+
+def test_record_layout(short_records, arm_params):
+    record = short_records['aitsm']
+    n_ticks = int(round(SHORT['n_periods'] * SHORT['period_s'] / 0.001))
+    series = record.series
+    np.testing.assert_allclose(series['t'], np.arange(n_ticks) * 0.001, rtol=0, atol=1e-12)
+    for key in ('q', 'q_true', 'qd', 'tau', 'effort', 'theta', 'k_hat', 'rho3_hat', 's'):
+        assert series[key].shape == (n_ticks, 2), key
+    # The run starts at the simulator's initial positions (5 deg, -5 deg).
+    np.testing.assert_allclose(series['q_true'][0], arm_params.initial_positions, atol=1e-12)
+    # The law sees the quantized encoder reading: whole counts, within half a count of q.
+    counts = series['q'] / math.radians(arm_params.encoder_resolution_deg)
+    np.testing.assert_allclose(counts, np.round(counts), atol=1e-6)
+    half_count = 0.5 * math.radians(arm_params.encoder_resolution_deg)
+    assert np.max(np.abs(series['q'][1:] - series['q_true'][1:])) <= half_count + 1e-12
+    assert np.any(series['q'] != series['q_true'])
+    # Reference: 10 deg sinusoid of period 4 s.
+    np.testing.assert_allclose(series['qd'][:, 0],
+                               math.radians(10.0) * np.sin(2 * np.pi * series['t'] / 4.0),
+                               atol=1e-12)
+    # Zero actuation delay: the applied effort is the command.
+    np.testing.assert_allclose(series['effort'], series['tau'], atol=1e-12)
+    assert record.meta['window_s'] == [8.0, 12.0]
+    assert record.meta['controller'] == 'aitsm'
+
+
+def test_recorded_commands_replay_from_recorded_measurements(short_records, arm_params):
+    """The loop feeds the law the measured q and the reference of the same tick."""
+    record = short_records['itsm']
+    controller = make_controller('itsm', _params('itsm', **FILTERS_10_HZ), 0.001)
+    series = record.series
+    # The law takes over the drive's holding torque at the start (bumpless).
+    arm = FlexibleJointArm(arm_params)
+    arm.reset()
+    holding = arm.measure()[2]
+    np.testing.assert_allclose(holding, arm.gravity_torque(), rtol=1e-12)
+    controller.reset(series['q'][0], tau0=holding)
+    spec = RunSpec('itsm', 'custom', **SHORT)
+    qd, dqd, ddqd = spec.reference().sample(series['t'])
+    replay = np.array([controller.step(series['q'][k], qd[k], dqd[k], ddqd[k])
+                       for k in range(series['t'].size)])
+    np.testing.assert_array_equal(replay, series['tau'])
+
+
+def test_itsm_gains_as_recorded(short_records):
+    series = short_records['itsm'].series
+    params = _params('itsm')
+    # Controller 2: k_hat is the constant k1, A_hat = k3 (1 + k4 theta), theta never drops.
+    np.testing.assert_allclose(series['k_hat'], np.broadcast_to(params['k1'], (1, 2))
+                               .repeat(series['t'].size, axis=0), atol=0)
+    np.testing.assert_allclose(series['rho3_hat'],
+                               np.asarray(params['k3']) * (1 + np.asarray(params['k4'])
+                                                           * series['theta']), rtol=1e-12)
+    assert np.all(np.diff(series['theta'], axis=0) >= 0.0)
+
+
+def test_same_run_twice_gives_identical_metrics(arm_params):
+    spec = RunSpec('aitsm', 'custom', 1.0, n_periods=2)
+    params = _params('aitsm', **FILTERS_10_HZ)
+    first = summarize_run(run_offline(spec, params, arm_params))
+    second = summarize_run(run_offline(spec, params, arm_params))
+    first.pop('wall_time_s')
+    second.pop('wall_time_s')
+    assert first == second
+
+
+def test_parallel_matrix_equals_serial(arm_params):
+    specs = [RunSpec('aitsm', 'custom', 1.0), RunSpec('itsm', 'custom', 0.5, payload_kg=0.5)]
+    params = {kind: _params(kind) for kind in ('aitsm', 'itsm')}
+    done = []
+    serial = run_matrix(specs, params, arm_params, jobs=1, on_done=done.append)
+    parallel = run_matrix(specs, params, arm_params, jobs=2)
+    assert [r.meta['name'] for r in parallel] == [s.name for s in specs]
+    assert len(done) == 2
+    for a, b in zip(serial, parallel, strict=True):
+        for key in a.series:
+            np.testing.assert_array_equal(a.series[key], b.series[key])
+    assert parallel[1].meta['payload_kg'] == 0.5
+
+
+def test_run_offline_refuses_inconsistent_params(arm_params):
+    spec = RunSpec('aitsm', 'custom', 1.0)
+    with pytest.raises(ValueError, match="controller_type 'itsm'"):
+        run_offline(spec, _params('itsm'), arm_params)
+    with pytest.raises(ValueError, match='rate_hz'):
+        run_offline(spec, _params('aitsm', rate_hz=500.0), arm_params)
+    with pytest.raises(ValueError, match='jobs'):
+        run_matrix([spec], {'aitsm': _params('aitsm')}, arm_params, jobs=0)
+    with pytest.raises(ValueError, match='no controller parameters given for itsm'):
+        run_matrix([RunSpec('itsm', 'custom', 1.0)], {}, arm_params)
+
+
+# ----------------------------------------------------------------------------- config files
+
+
+def test_find_config_file_uses_the_source_tree():
+    for name in ('aitsm.yaml', 'itsm.yaml', 'simulator.yaml'):
+        assert find_config_file(name) == CONFIG / name
+    with pytest.raises(FileNotFoundError, match='looked at: .*config/nope.yaml'):
+        find_config_file('nope.yaml')
+
+
+def test_load_controller_params_checks_the_kind(tmp_path):
+    assert load_controller_params(CONFIG / 'aitsm.yaml', 'aitsm')['controller_type'] == 'aitsm'
+    with pytest.raises(ValueError, match="controller_type is 'itsm'"):
+        load_controller_params(CONFIG / 'itsm.yaml', 'aitsm')
+    both = tmp_path / 'both.yaml'
+    both.write_text((CONFIG / 'aitsm.yaml').read_text()
+                    + '\nsimulator:\n  ros__parameters:\n    payload_kg: 0.0\n')
+    assert load_controller_params(both, 'aitsm')['k1'] == [0.2, 0.4]
+
+
+# ----------------------------------------------------------------------------- CLI
+
+
+@pytest.mark.parametrize('argv, message', [
+    (['--period', '25'], 'period(s) 25 s not in the run matrix'),
+    (['--period', 'abc'], "--period: not a number: 'abc'"),
+    (['--controller', 'pid'], 'unknown controller(s) pid'),
+    (['--scenario', 'two', '--period', '20'], 'no run of the matrix matches'),
+    (['--jobs', '0'], '--jobs 0: must be >= 1'),
+    (['--aitsm-params', '/nonexistent/a.yaml'], 'params file not found: /nonexistent/a.yaml'),
+    (['--aitsm-params', str(CONFIG / 'itsm.yaml')], "controller_type is 'itsm'"),
+    (['--sim-params', str(CONFIG / 'aitsm.yaml')], 'expected a top key simulator'),
+    (['--mode', 'bogus'], "invalid choice: 'bogus'"),
+])
+def test_bad_flags_exit_2_with_a_clear_message(tmp_path, capsys, argv, message):
+    with pytest.raises(SystemExit) as exc:
+        main(['--out', str(tmp_path / 'out')] + argv)
+    assert exc.value.code == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / 'out').exists()
+
+
+@pytest.mark.parametrize('mode', ['lockstep', 'realtime'])
+def test_ros_modes_are_refused_for_now(tmp_path, capsys, mode):
+    with pytest.raises(SystemExit) as exc:
+        main(['--mode', mode, '--out', str(tmp_path)])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert f'--mode {mode} is not implemented yet' in err
+    assert 'ROS nodes' in err
+
+
+def test_out_must_be_given(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main([])
+    assert exc.value.code == 2
+    assert '--out' in capsys.readouterr().err
+
+
+def _cli(*args):
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    return subprocess.run([sys.executable, '-m', 'aitsm_control.trial', *args], cwd=REPO,
+                          env=env, capture_output=True, text=True, timeout=600)
+
+
+def _table_rows(text, heading):
+    """Rows of the first markdown table after a heading, as {first cell: [cells]}."""
+    section = text.split(heading, 1)[1]
+    rows = {}
+    for line in section.splitlines():
+        if line.startswith('| ---'):
+            continue
+        if line.startswith('|'):
+            cells = [c.strip() for c in line.strip('|').split('|')]
+            rows[cells[0]] = cells[1:]
+        elif rows:
+            break
+    return rows
+
+
+def _number(cell):
+    return float(re.match(r'-?\d+\.\d+', cell).group())
+
+
+RUN_KEYS = {'controller', 'scenario', 'period_s', 'payload_kg', 'rmse_deg', 'maxe_deg',
+            'effort_rms', 'chattering', 'theta_peak', 'theta_final', 'k_hat_peak',
+            'k_hat_final', 'rho3_hat_peak', 'rho3_hat_final', 'duration_s', 'wall_time_s'}
+
+
+@pytest.mark.slow
+def test_cli_offline_single_run_writes_consistent_outputs(tmp_path):
+    out = tmp_path / 'trial'
+    out.mkdir()
+    (out / 'results.json').write_text('stale')  # an existing directory is fine: overwritten
+    proc = _cli('--mode', 'offline', '--out', str(out), '--period', '20', '--controller',
+                'aitsm', '--jobs', '1')
+    assert proc.returncode == 0, proc.stderr
+    assert 'one_aitsm_T20' in proc.stdout
+    assert re.search(r'matrix: 1 run\(s\), 40 s simulated in [\d.]+ s wall '
+                     r'\([\d.]+x real time', proc.stdout)
+
+    results = json.loads((out / 'results.json').read_text())
+    assert results['mode'] == 'offline'
+    assert set(results['config']) >= {'aitsm', 'simulator'}
+    assert results['config']['aitsm']['k1'] == [0.2, 0.4]
+    (run,) = results['runs']
+    assert RUN_KEYS <= set(run)
+    assert (run['controller'], run['scenario'], run['period_s'], run['payload_kg']) == \
+        ('aitsm', 'one', 20.0, 0.0)
+    assert run['duration_s'] == pytest.approx(40.0)
+    for key in RUN_KEYS - {'controller', 'scenario', 'period_s', 'payload_kg', 'duration_s',
+                           'wall_time_s'}:
+        assert len(run[key]) == 2 and all(math.isfinite(v) for v in run[key]), key
+
+    report = (out / 'report.md').read_text(encoding='utf-8')
+    table1 = _table_rows(report, 'Table 1.')
+    table2 = _table_rows(report, 'Table 2.')
+    assert table1['(deg / period)'] == ['T = 40 s', 'T = 30 s', 'T = 20 s']
+    for joint in (0, 1):
+        row = f'Proposed joint {joint + 1}'
+        assert _number(table1[row][2]) == pytest.approx(run['rmse_deg'][joint], abs=5e-4)
+        assert _number(table2[row][2]) == pytest.approx(run['maxe_deg'][joint], abs=5e-4)
+        assert table1[row][0] == '— (paper {})'.format(('0.26', '0.22')[joint])
+        assert table1[f'Controller 2 joint {joint + 1}'][2].startswith('—')
+        assert table1[f'Proposed / Controller 2 joint {joint + 1}'][2].startswith('—')
+    extra = _table_rows(report, 'Extra metrics per run')
+    cells = dict(zip(extra['run'], extra['one_aitsm_T20'], strict=True))
+    for column, key in (('effort RMS (N·m)', 'effort_rms'), ('chattering (N·m)', 'chattering'),
+                        ('theta peak', 'theta_peak'), ('k_hat final (1/s)', 'k_hat_final')):
+        values = [float(v) for v in cells[column].split(' / ')]
+        np.testing.assert_allclose(values, run[key], atol=5e-4, err_msg=column)
+
+    for kind in ('tracking', 'errors', 'efforts', 'gains'):
+        png = out / f'one_T20_{kind}.png'
+        assert png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n', png
+        assert f'({png.name})' in report
