@@ -2,8 +2,19 @@
 # Read by aitsm_control.plant.load_simulator_params and by the simulator node.
 # Per-joint values are [joint1, joint2]. "paper" = stated in Wang et al. 2018 (Sec. IV),
 # "assumed" = DESIGN.md section 3 stand-in for the unpublished Polaris-I values.
-simulator:
+# '/**/simulator' = the node named simulator in any namespace (e.g. namespace:=arm1);
+# a plain 'simulator:' key would match /simulator only and be ignored in a namespace.
+/**/simulator:
   ros__parameters:
+    # --- node settings (read-only) ---
+    # hold the arm at its static equilibrium with the drive's holding torque until the
+    # first valid command (false: zero torque from the start, the arm falls) [-], node
+    hold_until_first_command: true
+    # sensor_msgs/JointState effort command topic [-], node
+    command_topic: joint_commands
+    # std_msgs/Float64MultiArray effort command topic (ros2_control form) [-], node
+    commands_array_topic: controller/commands
+    # --- the arm ---
     # names of the two joints in JointState messages [-], assumed
     joint_names: ['joint1', 'joint2']
     # link lengths l1, l2 (joint to next joint / joint 2 to tip) [m], assumed

@@ -12,6 +12,7 @@ import yaml
 
 from aitsm_control.plant import ArmBatch, ArmParams, FlexibleJointArm, load_simulator_params
 from aitsm_control.plant import dynamics as dyn
+from aitsm_control.plant.params import IGNORED_KEYS
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / 'config' / 'simulator.yaml'
@@ -332,13 +333,14 @@ def test_noise_reproducible_and_scaled():
 def test_yaml_matches_defaults_and_is_commented():
     assert load_simulator_params(CONFIG) == ArmParams()
     lines = CONFIG.read_text().splitlines()
-    node = yaml.safe_load(CONFIG.read_text())['simulator']['ros__parameters']
-    assert set(node) == {f.name for f in dataclasses.fields(ArmParams)}
+    node = yaml.safe_load(CONFIG.read_text())['/**/simulator']['ros__parameters']
+    assert set(node) == {f.name for f in dataclasses.fields(ArmParams)} | (
+        IGNORED_KEYS - {'use_sim_time'})
     for i, line in enumerate(lines):
         if line.startswith('    ') and ':' in line and not line.strip().startswith('#'):
             comment = lines[i - 1].strip()
             assert comment.startswith('#') and '[' in comment, line
-            assert 'assumed' in comment or 'paper' in comment, line
+            assert 'assumed' in comment or 'paper' in comment or 'node' in comment, line
 
 
 def test_from_mapping_defaults_and_replace():

@@ -247,7 +247,7 @@ def test_load_controller_params_checks_the_kind(tmp_path):
     (['--jobs', '0'], '--jobs 0: must be >= 1'),
     (['--aitsm-params', '/nonexistent/a.yaml'], 'params file not found: /nonexistent/a.yaml'),
     (['--aitsm-params', str(CONFIG / 'itsm.yaml')], "controller_type is 'itsm'"),
-    (['--sim-params', str(CONFIG / 'aitsm.yaml')], 'expected a top key simulator'),
+    (['--sim-params', str(CONFIG / 'aitsm.yaml')], "no entry for node 'simulator'"),
     (['--mode', 'bogus'], "invalid choice: 'bogus'"),
 ])
 def test_bad_flags_exit_2_with_a_clear_message(tmp_path, capsys, argv, message):

@@ -18,8 +18,10 @@ from typing import Any, Mapping
 
 __all__ = ['ArmParams', 'load_simulator_params', 'IGNORED_KEYS']
 
-#: Keys accepted in a parameter mapping but not used by the plant (ROS adds them itself).
-IGNORED_KEYS = frozenset({'use_sim_time'})
+#: Keys accepted in a parameter mapping but not used by the plant: ROS's own, and the
+#: simulator node's settings, which live in the same params file.
+IGNORED_KEYS = frozenset({'use_sim_time', 'hold_until_first_command', 'command_topic',
+                          'commands_array_topic'})
 
 # Validation rules: key -> (kind, rule). kind: 'pair' (2 floats), 'float', 'int', 'names'.
 # rule: one of 'pos' (> 0), 'nonneg' (>= 0), 'any' (finite).
@@ -279,7 +281,8 @@ def n_substeps(integration_dt: float, dt: float) -> int:
 def load_simulator_params(path: str | os.PathLike) -> ArmParams:
     """Read a ROS 2 params file (``simulator: ros__parameters: ...``) into `ArmParams`.
 
-    The node key may be ``simulator`` or ``/simulator``.
+    The entries for ``simulator``, ``/simulator``, ``/**/simulator`` and ``/**`` apply, as in
+    ROS; the simulator node's own settings (:data:`IGNORED_KEYS`) are skipped.
 
     Parameters
     ----------
@@ -293,22 +296,10 @@ def load_simulator_params(path: str | os.PathLike) -> ArmParams:
         Unparsable YAML, missing ``simulator/ros__parameters``, or bad parameters; the
         message starts with the path.
     """
-    import yaml
+    from ..params_file import load_params_file
 
-    path = os.fspath(path)
-    if not os.path.isfile(path):
-        raise FileNotFoundError(f'simulator parameter file not found: {path}')
+    params = load_params_file(path, 'simulator')
     try:
-        with open(path, encoding='utf-8') as fh:
-            doc = yaml.safe_load(fh)
-    except yaml.YAMLError as exc:
-        raise ValueError(f'{path}: not valid YAML: {exc}') from exc
-    node = None
-    if isinstance(doc, dict):
-        node = doc.get('simulator', doc.get('/simulator'))
-    if not isinstance(node, dict) or not isinstance(node.get('ros__parameters'), dict):
-        raise ValueError(f'{path}: expected a top key simulator: with ros__parameters:')
-    try:
-        return ArmParams.from_mapping(node['ros__parameters'])
+        return ArmParams.from_mapping(params)
     except ValueError as exc:
         raise ValueError(f'{path}: {exc}') from exc

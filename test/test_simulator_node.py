@@ -1,0 +1,452 @@
+"""The ``simulator`` node: in-process checks of its parameters and command handling, and
+real subprocesses over DDS (each test in its own ROS_DOMAIN_ID) for the driver contract."""
+
+import math
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rclpy
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.msg import ParameterType, ParameterValue
+from rcl_interfaces.srv import DescribeParameters, GetParameters, SetParameters
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from aitsm_control.conformance import JointStateCollector
+from aitsm_control.params_file import load_params_file
+from aitsm_control.plant import ArmParams, FlexibleJointArm
+from aitsm_control.qos import publisher_qos
+from aitsm_control.simulator_node import (
+    PARAMETERS,
+    SimulatorConfigError,
+    SimulatorNode,
+    parameter_table_markdown,
+)
+
+REPO = Path(__file__).resolve().parents[1]
+CONFIG = REPO / 'config' / 'simulator.yaml'
+NAMES = ['joint1', 'joint2']
+RES = math.radians(0.045)
+Q0 = np.round(np.array(ArmParams().initial_positions) / RES) * RES
+LIMIT = 40.0
+# The drive's holding torque at the start pose, reported as effort while the arm is held.
+HOLDING = FlexibleJointArm(ArmParams()).gravity_torque(np.array(ArmParams().initial_positions))
+
+
+def ros_env(domain):
+    """Environment of a ROS subprocess: this source tree, its own domain, localhost only."""
+    env = dict(os.environ)
+    env['PYTHONPATH'] = os.pathsep.join(
+        [str(REPO)] + [p for p in env.get('PYTHONPATH', '').split(os.pathsep) if p])
+    env['ROS_DOMAIN_ID'] = str(domain)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env['PYTHONUNBUFFERED'] = '1'
+    return env
+
+
+@pytest.fixture
+def domain(monkeypatch):
+    """A random ROS_DOMAIN_ID for this test, also set in this process."""
+    d = random.randint(1, 200)
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(d))
+    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    return d
+
+
+class Sim:
+    """The simulator node in a subprocess; stopped with SIGINT on exit."""
+
+    def __init__(self, domain, tmp_path, *ros_args, params_file=CONFIG):
+        self.log = tmp_path / f'simulator-{time.monotonic_ns()}.log'
+        cmd = [sys.executable, '-m', 'aitsm_control.simulator_node', '--ros-args']
+        if params_file is not None:
+            cmd += ['--params-file', str(params_file)]
+        cmd += list(ros_args)
+        self.cmd = cmd
+        self.env = ros_env(domain)
+        self.proc = None
+        self.returncode = None
+
+    def __enter__(self):
+        self._fh = open(self.log, 'w')
+        self.proc = subprocess.Popen(self.cmd, env=self.env, stdout=self._fh,
+                                     stderr=subprocess.STDOUT, cwd=REPO)
+        return self
+
+    def output(self):
+        return self.log.read_text()
+
+    def stop(self):
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        self.returncode = self.proc.returncode
+        self._fh.close()
+        return self.returncode
+
+    def __exit__(self, *exc):
+        self.stop()
+
+
+class Probe:
+    """A node in this process, in the test's domain: collects joint_states, sends commands."""
+
+    def __init__(self, domain):
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=domain)
+        self.node = Node('probe', context=self.ctx)
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+        self.col = JointStateCollector(self.node)
+        self.js_pub = self.node.create_publisher(JointState, 'joint_commands', publisher_qos())
+        self.arr_pub = self.node.create_publisher(
+            Float64MultiArray, 'controller/commands', publisher_qos())
+
+    def close(self):
+        self.ex.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def spin_until(self, pred, timeout):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if pred():
+                return True
+            self.ex.spin_once(timeout_sec=0.01)
+        return pred()
+
+    def spin_for(self, seconds):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.ex.spin_once(timeout_sec=0.01)
+
+    def wait_started(self, sim, timeout=30.0):
+        ok = self.spin_until(
+            lambda: self.col.samples and self.js_pub.get_subscription_count() > 0
+            and self.arr_pub.get_subscription_count() > 0, timeout)
+        assert ok, f'simulator did not come up:\n{sim.output()}'
+
+    def send(self, names, effort):
+        msg = JointState()
+        msg.name = list(names)
+        msg.effort = [float(e) for e in effort]
+        self.js_pub.publish(msg)
+
+    def send_array(self, data):
+        self.arr_pub.publish(Float64MultiArray(data=[float(v) for v in data]))
+
+    def effort(self):
+        return list(self.col.last.effort)
+
+    def effort_becomes(self, want, send=None, timeout=5.0):
+        """Spin (re-sending with `send` every 10 ms) until the reported effort is `want`."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if send is not None:
+                send()
+            self.spin_for(0.01)
+            if self.col.last is not None and np.allclose(self.effort(), want, atol=1e-12):
+                return True
+        return False
+
+    def call(self, srv_type, name, request, timeout=10.0):
+        cli = self.node.create_client(srv_type, name)
+        assert cli.wait_for_service(timeout_sec=timeout), f'no service {name}'
+        fut = cli.call_async(request)
+        self.spin_until(fut.done, timeout)
+        assert fut.done(), f'{name}: no answer'
+        self.node.destroy_client(cli)
+        return fut.result()
+
+
+def _param_msg(name, value):
+    return Parameter(name, value=value).to_parameter_msg()
+
+
+# ---------------------------------------------------------------------- docs
+def test_docs_parameter_table_matches_the_config():
+    values = load_params_file(CONFIG, 'simulator')
+    doc = (REPO / 'docs' / 'simulator.md').read_text()
+    start = doc.index('<!-- parameter table')
+    body = doc[doc.index('\n', start) + 1:doc.index('<!-- end of parameter table -->')]
+    assert body.strip() == parameter_table_markdown(values), (
+        'docs/simulator.md is out of date; paste the output of '
+        'aitsm_control.simulator_node.parameter_table_markdown(<config values>)')
+
+
+# ---------------------------------------------------------------------- in-process
+@pytest.fixture
+def node(domain):
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    made = []
+
+    def make(**overrides):
+        n = SimulatorNode(
+            context=ctx,
+            parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()],
+        )
+        made.append(n)
+        return n
+
+    yield make
+    for n in made:
+        n.destroy_node()
+    rclpy.try_shutdown(context=ctx)
+
+
+def test_every_config_key_is_declared_with_unit_and_description(node):
+    n = node()
+    keys = load_params_file(CONFIG, 'simulator')
+    for key in list(keys) + ['hold_until_first_command', 'command_topic',
+                             'commands_array_topic']:
+        assert n.has_parameter(key), key
+        d = n.describe_parameter(key)
+        assert d.description and d.description.endswith(']'), key
+        assert 'unit: ' in d.additional_constraints, key
+        assert d.read_only == (key != 'payload_kg'), key
+    assert set(PARAMETERS) >= set(keys)
+    assert n.get_parameter('hold_until_first_command').value is True
+    assert n.get_parameter('command_topic').value == 'joint_commands'
+    assert n.get_parameter('commands_array_topic').value == 'controller/commands'
+
+
+def test_every_plant_parameter_is_a_node_parameter():
+    import dataclasses
+
+    assert {f.name for f in dataclasses.fields(ArmParams)} <= set(PARAMETERS)
+
+
+def test_config_values_reach_the_plant(node):
+    n = node(payload_kg=0.25, effort_limit=[30, 35], rate_hz=1000)  # integers become doubles
+    assert n.arm.payload_kg == 0.25
+    assert n.arm.params.effort_limit == (30.0, 35.0)
+    assert n.get_parameter('rate_hz').value == 1000.0
+
+
+@pytest.mark.parametrize('overrides, words', [
+    ({'payload_kg': -1.0}, ['payload_kg', '-1.0', '>= 0']),
+    ({'link_masses': [2.5]}, ['link_masses', 'list of 2']),
+    ({'integration_dt': 0.0003}, ['integration_dt', 'dividing']),
+    ({'hold_until_first_command': 'yes'}, ['hold_until_first_command', 'bool']),
+    ({'payload_kgg': 0.5}, ['unknown', 'payload_kgg']),
+    ({'command_topic': 'a b'}, ['command_topic', 'topic name']),
+])
+def test_bad_parameters_raise_a_named_error(node, overrides, words):
+    with pytest.raises(SimulatorConfigError) as err:
+        node(**overrides)
+    for w in words:
+        assert w in str(err.value)
+
+
+def test_live_payload_validation(node):
+    n = node()
+    ok = n.set_parameters([Parameter('payload_kg', value=0.5)])[0]
+    assert ok.successful and n.arm.payload_kg == 0.5
+    ok = n.set_parameters([Parameter('payload_kg', value=1)])[0]  # integer: 1.0 kg
+    assert ok.successful and n.arm.payload_kg == 1.0
+    for bad in (-0.1, math.nan, math.inf):
+        r = n.set_parameters([Parameter('payload_kg', value=bad)])[0]
+        assert not r.successful and 'payload_kg' in r.reason
+        assert n.arm.payload_kg == 1.0
+    r = n.set_parameters([Parameter('link_masses', value=[1.0, 1.0])])[0]
+    assert not r.successful and 'read-only' in r.reason
+
+
+def test_command_matching_in_process(node):
+    n = node()
+    assert not n.released
+
+    def js(names, effort):
+        m = JointState()
+        m.name, m.effort = names, effort
+        return m
+
+    n._on_joint_command(js(['joint2', 'joint1'], [1.0]))  # lengths differ
+    n._on_joint_command(js(['joint1'], [1.0]))  # joint2 missing
+    n._on_joint_command(js(['joint1', 'joint2'], [math.nan, 1.0]))
+    n._on_joint_command(js(['joint1', 'joint1', 'joint2'], [1.0, 2.0, 3.0]))
+    n._on_array_command(Float64MultiArray(data=[1.0]))
+    n._on_array_command(Float64MultiArray(data=[1.0, math.inf]))
+    assert n.stats.commands_dropped == 6 and not n.released
+    n._on_joint_command(js(['gripper', 'joint2', 'joint1'], [9.0, -2.0, 3.0]))
+    assert n.released and n._cmd.tolist() == [3.0, -2.0]
+    n._on_array_command(Float64MultiArray(data=[50.0, -1.0]))
+    assert n._cmd.tolist() == [50.0, -1.0] and n.stats.commands_clamped == 1
+    n._on_timer()
+    assert n.arm.measure()[2].tolist() == [LIMIT, -1.0]
+
+
+def test_held_arm_does_not_move_in_process(node):
+    n = node()
+    q = n.arm.state
+    for _ in range(50):
+        n._on_timer()
+    assert np.array_equal(n.arm.state, q) and n.arm.tick == 0
+    free = node(hold_until_first_command=False)
+    for _ in range(50):
+        free._on_timer()
+    assert free.arm.tick == 50 and free.arm.q[0] < q[0]  # zero torque: joint 1 sags
+
+
+# ---------------------------------------------------------------------- over DDS
+@pytest.mark.slow
+def test_publishes_joint_states_held_at_start(domain, tmp_path):
+    rates, all_samples = [], []
+    with Sim(domain, tmp_path) as sim, Probe(domain) as probe:
+        probe.wait_started(sim)
+        # Best of a few 1 s windows: a load spike from elsewhere on a shared machine must
+        # not fail the test, a simulator that cannot keep up does.
+        for _ in range(4):
+            probe.col.clear()
+            probe.spin_for(1.0)
+            s = list(probe.col.samples)
+            all_samples += s
+            assert len(s) > 100
+            rates.append((len(s) - 1) / ((s[-1].stamp_ns - s[0].stamp_ns) * 1e-9))
+            if rates[-1] >= 900.0:
+                break
+        assert sim.stop() == 0, sim.output()
+    for m in all_samples:  # held: the start position, still, the drive's holding torque
+        assert list(m.name) == NAMES
+        np.testing.assert_allclose(m.position, Q0, rtol=0, atol=1e-12)
+        assert list(m.velocity) == [0.0, 0.0]
+        np.testing.assert_allclose(m.effort, HOLDING, rtol=1e-12)
+    assert all(b.stamp_ns > a.stamp_ns for a, b in zip(s, s[1:], strict=False))
+    now = time.time_ns()
+    assert abs(now - s[-1].stamp_ns) < 60e9  # the node clock: system time
+    if max(rates) < 900.0 and os.getloadavg()[0] > (os.cpu_count() or 1):
+        pytest.skip(f'machine overloaded (load {os.getloadavg()[0]:.1f}): '
+                    f'{[f"{r:.0f} Hz" for r in rates]}')
+    assert max(rates) >= 900.0, [f'{r:.0f} Hz' for r in rates]
+
+
+@pytest.mark.slow
+def test_joint_state_command_releases_applies_and_clamps(domain, tmp_path):
+    with Sim(domain, tmp_path) as sim, Probe(domain) as probe:
+        probe.wait_started(sim)
+        probe.spin_for(0.3)
+        np.testing.assert_allclose(probe.effort(), HOLDING, rtol=1e-12)
+        assert list(probe.col.last.position) == pytest.approx(Q0.tolist(), abs=1e-12)
+        # By name, in any order, extra names ignored.
+        want = [1.5, -0.5]
+        assert probe.effort_becomes(
+            want, lambda: probe.send(['joint2', 'extra', 'joint1'], [-0.5, 7.0, 1.5]))
+        probe.col.clear()
+        probe.spin_for(0.5)
+        moved = probe.col.last.position[0] - Q0[0]
+        assert moved < -RES, 'released arm should sag under gravity with 1.5 N m'
+        assert probe.effort_becomes(
+            [LIMIT, -LIMIT], lambda: probe.send(NAMES, [100.0, -1e6]))
+        assert sim.stop() == 0
+    out = sim.output()
+    assert 'first command received' in out
+    assert 'clamped' in out
+
+
+@pytest.mark.slow
+def test_float64_multi_array_command(domain, tmp_path):
+    with Sim(domain, tmp_path) as sim, Probe(domain) as probe:
+        probe.wait_started(sim)
+        assert probe.effort_becomes([2.0, -3.0], lambda: probe.send_array([2.0, -3.0]))
+
+
+@pytest.mark.slow
+def test_bad_commands_are_dropped(domain, tmp_path):
+    with Sim(domain, tmp_path) as sim, Probe(domain) as probe:
+        probe.wait_started(sim)
+        assert probe.effort_becomes([0.5, 0.25], lambda: probe.send(NAMES, [0.5, 0.25]))
+        for _ in range(30):
+            probe.send(NAMES, [math.nan, 1.0])
+            probe.send(['joint1'], [3.0])
+            probe.send(NAMES, [3.0])
+            probe.send_array([3.0])
+            probe.send_array([math.inf, 3.0])
+            probe.spin_for(0.01)
+        probe.spin_for(0.2)
+        assert probe.effort() == [0.5, 0.25]
+        sim.stop()
+    out = sim.output()
+    assert 'command dropped' in out
+    assert 'Traceback' not in out
+
+
+@pytest.mark.slow
+def test_hold_disabled_arm_falls_from_the_start(domain, tmp_path):
+    with Sim(domain, tmp_path, '-p', 'hold_until_first_command:=false') as sim, \
+            Probe(domain) as probe:
+        probe.wait_started(sim)
+        probe.spin_for(0.5)
+        assert probe.col.last.position[0] < Q0[0] - 10 * RES
+
+
+@pytest.mark.slow
+def test_payload_set_live_through_the_parameter_service(domain, tmp_path):
+    with Sim(domain, tmp_path) as sim, Probe(domain) as probe:
+        probe.wait_started(sim)
+        req = SetParameters.Request(parameters=[_param_msg('payload_kg', 0.5)])
+        r = probe.call(SetParameters, '/simulator/set_parameters', req).results[0]
+        assert r.successful, r.reason
+        req = SetParameters.Request(parameters=[_param_msg('payload_kg', -1.0)])
+        r = probe.call(SetParameters, '/simulator/set_parameters', req).results[0]
+        assert not r.successful
+        assert 'payload_kg' in r.reason and '>= 0' in r.reason
+        req = SetParameters.Request(parameters=[_param_msg('gravity', 1.0)])
+        r = probe.call(SetParameters, '/simulator/set_parameters', req).results[0]
+        assert not r.successful and 'read-only' in r.reason
+        got = probe.call(GetParameters, '/simulator/get_parameters',
+                         GetParameters.Request(names=['payload_kg', 'gravity']))
+        assert [v.double_value for v in got.values] == [0.5, 9.81]
+        d = probe.call(DescribeParameters, '/simulator/describe_parameters',
+                       DescribeParameters.Request(names=['payload_kg'])).descriptors[0]
+        assert '[kg]' in d.description and not d.read_only
+        # An integer value, as 'ros2 param set /simulator payload_kg 1' sends it.
+        msg = ParameterMsg(name='payload_kg', value=ParameterValue(
+            type=ParameterType.PARAMETER_INTEGER, integer_value=1))
+        r = probe.call(SetParameters, '/simulator/set_parameters',
+                       SetParameters.Request(parameters=[msg])).results[0]
+        assert r.successful, r.reason
+        sim.stop()
+    assert 'payload_kg set to 0.5 kg' in sim.output()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('text, code, words', [
+    ('simulator:\n  ros__parameters:\n    payload_kg: -1.0\n', 1, ['payload_kg', '>= 0']),
+    ('simulator:\n  ros__parameters:\n    link_mass: [1.0, 1.0]\n', 1,
+     ['unknown', 'link_mass']),
+    ('simulator:\n  ros__parameters:\n    gravity: fast\n', 1, ['gravity', 'double']),
+    ('simulator:\n  ros__parameters:\n    payload_kg: [1\n', 2, ['params file']),
+])
+def test_bad_params_file_gives_a_clear_error(domain, tmp_path, text, code, words):
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text(text)
+    cmd = [sys.executable, '-m', 'aitsm_control.simulator_node', '--ros-args',
+           '--params-file', str(bad)]
+    r = subprocess.run(cmd, env=ros_env(domain), capture_output=True, text=True, timeout=60,
+                       cwd=REPO)
+    out = r.stdout + r.stderr
+    assert r.returncode == code, out
+    for w in words:
+        assert w in out, out
+    assert 'Traceback' not in out
