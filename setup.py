@@ -26,6 +26,7 @@ setup(
             'controller = aitsm_control.controller_node:main',
             'simulator = aitsm_control.simulator_node:main',
             'trial = aitsm_control.trial:main',
+            'recorder = aitsm_control.recorder_node:main',
         ],
     },
 )

@@ -5,9 +5,11 @@ subscription asks for. A RELIABLE publisher therefore serves both RELIABLE and B
 subscriptions, while a BEST_EFFORT publisher and a RELIABLE subscription exchange nothing
 (silently: no error, no data). So:
 
-- every publisher of the package is RELIABLE, KEEP_LAST 10, VOLATILE (:func:`publisher_qos`):
-  ``ros2 topic echo``, ``ros2 bag record`` and any driver can subscribe with either
-  reliability;
+- every publisher of the package is RELIABLE, KEEP_LAST 1000, VOLATILE
+  (:func:`publisher_qos`): ``ros2 topic echo``, ``ros2 bag record`` and any driver can
+  subscribe with either reliability, and a recorder that stalls for up to a second (1000
+  samples at 1 kHz) still gets every message; a shallower history silently loses what a
+  slow reliable reader has not fetched yet, and KEEP_ALL would block ``publish()``;
 - the loop's own subscriptions to ``joint_states`` and ``joint_commands`` are BEST_EFFORT,
   KEEP_LAST 1 (:func:`state_qos`, :func:`command_qos`): a control loop wants the newest
   sample, never a queue of old ones or a retransmission that arrives a tick late; and they
@@ -31,11 +33,14 @@ reliability can be changed from a params file without code, e.g.::
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.qos_overriding_options import QoSOverridingOptions
 
+#: History depth of every publisher: one second of samples at 1 kHz.
+PUBLISHER_DEPTH = 1000
+
 
 def publisher_qos():
-    """RELIABLE, KEEP_LAST 10, VOLATILE: what every publisher of the package uses."""
+    """RELIABLE, KEEP_LAST 1000, VOLATILE: what every publisher of the package uses."""
     return QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
-                      depth=10, durability=DurabilityPolicy.VOLATILE)
+                      depth=PUBLISHER_DEPTH, durability=DurabilityPolicy.VOLATILE)
 
 
 def _latest_sample_qos():
