@@ -61,7 +61,7 @@ def test_shipped_itsm_file_holds_controller_2_gains(itsm_params):
 
 def test_spec_defaults_build_valid_gains():
     for kind, specs in SPECS.items():
-        make_gains(kind, {s.name: s.paper for s in specs}, DT)
+        make_gains(kind, {s.name: s.default for s in specs}, DT)
 
 
 @pytest.mark.parametrize('key, value, fragment', [

@@ -149,16 +149,15 @@ def random_params(kind, n, rng, filters):
     p = {}
     for s in specs:
         if s.kind == 'per_joint':
-            base = np.asarray(s.paper, float).mean()
+            base = np.asarray(s.default, float).mean()
             p[s.name] = (base * rng.uniform(0.5, 1.5, n)).tolist()
         else:
-            p[s.name] = s.paper
+            p[s.name] = s.default
     p['joint_names'] = [f'j{i}' for i in range(n)]
     if kind == 'aitsm':
         p['mu2'] = (np.asarray(p['mu1']) * rng.uniform(1.2, 3.0, n)).tolist()
         p['theta0'] = (np.asarray(p['theta_max']) * rng.uniform(0, 1, n)).tolist()
-    if filters:
-        p['velocity_cutoff_hz'], p['acceleration_cutoff_hz'] = 40.0, 25.0
+    p['velocity_cutoff_hz'], p['acceleration_cutoff_hz'] = (40.0, 25.0) if filters else (0.0, 0.0)
     return p
 
 
@@ -202,7 +201,7 @@ moderate = st.floats(min_value=-50.0, max_value=50.0, allow_nan=False)
 @given(kind=st.sampled_from(['aitsm', 'itsm']),
        inputs=st.lists(st.tuples(finite, finite, finite, finite), min_size=1, max_size=8))
 def test_tau_is_finite_and_within_limits_for_any_finite_input(kind, inputs):
-    params = {s.name: s.paper for s in (AITSM_SPECS if kind == 'aitsm' else ITSM_SPECS)}
+    params = {s.name: s.default for s in (AITSM_SPECS if kind == 'aitsm' else ITSM_SPECS)}
     ctrl = make_controller(kind, params, 0.001)
     ctrl.reset([0.0, 0.0])
     with warnings.catch_warnings():
@@ -218,7 +217,7 @@ def test_tau_is_finite_and_within_limits_for_any_finite_input(kind, inputs):
                        max_size=30),
        theta0=st.floats(0.0, 0.2))
 def test_theta_stays_within_bounds(inputs, theta0):
-    params = {s.name: s.paper for s in AITSM_SPECS}
+    params = {s.name: s.default for s in AITSM_SPECS}
     params['theta0'] = [theta0, 0.2 - theta0]
     ctrl = make_controller('aitsm', params, 0.001)
     ctrl.reset([0.0, 0.0])
@@ -233,7 +232,7 @@ def test_theta_stays_within_bounds(inputs, theta0):
        inputs=st.lists(st.tuples(moderate, moderate, moderate, moderate), min_size=1,
                        max_size=20))
 def test_negating_every_input_negates_tau(kind, inputs):
-    params = {s.name: s.paper for s in (AITSM_SPECS if kind == 'aitsm' else ITSM_SPECS)}
+    params = {s.name: s.default for s in (AITSM_SPECS if kind == 'aitsm' else ITSM_SPECS)}
     plus = make_controller(kind, params, 0.001)
     minus = make_controller(kind, params, 0.001)
     plus.reset([0.0, 0.0])
@@ -255,20 +254,20 @@ def run(ctrl, ticks, start=0):
     return np.array(out)
 
 
-def paper(kind):
-    return {s.name: s.paper for s in (AITSM_SPECS if kind == 'aitsm' else ITSM_SPECS)}
+def defaults(kind):
+    return {s.name: s.default for s in (AITSM_SPECS if kind == 'aitsm' else ITSM_SPECS)}
 
 
 @pytest.mark.parametrize('kind', ['aitsm', 'itsm'])
 def test_gain_swap_keeps_state(kind):
-    a = make_controller(kind, paper(kind), 0.001)
-    b = make_controller(kind, paper(kind), 0.001)
+    a = make_controller(kind, defaults(kind), 0.001)
+    b = make_controller(kind, defaults(kind), 0.001)
     a.reset([0.0, -0.05])
     b.reset([0.0, -0.05])
     run(a, 200)
     run(b, 200)
     # Swapping in an equal gain set changes nothing: the state carries over bit for bit.
-    b.set_gains(make_gains(kind, paper(kind), 0.001))
+    b.set_gains(make_gains(kind, defaults(kind), 0.001))
     np.testing.assert_array_equal(run(a, 50, 200), run(b, 50, 200))
     # Changing rho1 changes the next torque by exactly m_bar * delta_rho1 * s.
     a.set_gains(a.gains.replace(rho1=[2.8, 1.2]))
@@ -280,17 +279,17 @@ def test_gain_swap_keeps_state(kind):
 
 
 def test_gain_swap_refuses_structure_changes():
-    ctrl = make_controller('aitsm', paper('aitsm'), 0.001)
+    ctrl = make_controller('aitsm', defaults('aitsm'), 0.001)
     with pytest.raises(ValueError, match="'eta' cannot change"):
         ctrl.set_gains(ctrl.gains.replace(eta=0.003))
     with pytest.raises(ValueError, match="'joint_names' cannot change"):
         ctrl.set_gains(ctrl.gains.replace(joint_names=['a', 'b']))
     with pytest.raises(TypeError):
-        ctrl.set_gains(make_gains('itsm', paper('itsm'), 0.001))
+        ctrl.set_gains(make_gains('itsm', defaults('itsm'), 0.001))
 
 
 def test_smaller_theta_max_pulls_theta_inside():
-    ctrl = make_controller('aitsm', paper('aitsm'), 0.001)
+    ctrl = make_controller('aitsm', defaults('aitsm'), 0.001)
     ctrl.reset([0.0, 0.0])
     for _ in range(500):  # large errors drive theta to theta_max
         ctrl.step([0.0, 0.0], [0.5, 0.5], [1.0, 1.0], [0.0, 0.0])
@@ -302,7 +301,7 @@ def test_smaller_theta_max_pulls_theta_inside():
 
 @pytest.mark.parametrize('kind', ['aitsm', 'itsm'])
 def test_reset_restores_the_initial_behaviour(kind):
-    ctrl = make_controller(kind, paper(kind), 0.001)
+    ctrl = make_controller(kind, defaults(kind), 0.001)
     ctrl.reset([0.0, 0.0])
     first = run(ctrl, 100)
     run(ctrl, 300, 100)
@@ -311,7 +310,7 @@ def test_reset_restores_the_initial_behaviour(kind):
 
 
 def test_wrong_shapes_are_refused():
-    ctrl = make_controller('aitsm', paper('aitsm'), 0.001)
+    ctrl = make_controller('aitsm', defaults('aitsm'), 0.001)
     with pytest.raises(ValueError, match=r'q0 has shape \(3,\)'):
         ctrl.reset([0.0, 0.0, 0.0])
     with pytest.raises(ValueError, match=r'qd has shape \(1,\)'):
@@ -319,7 +318,7 @@ def test_wrong_shapes_are_refused():
 
 
 def test_diagnostics_has_the_contract_keys():
-    ctrl = make_controller('itsm', paper('itsm'), 0.001)
+    ctrl = make_controller('itsm', defaults('itsm'), 0.001)
     ctrl.reset([0.0, 0.0])
     ctrl.step([0.0, 0.0], [0.1, 0.1], [0.0, 0.0], [0.0, 0.0])
     d = ctrl.diagnostics()
@@ -331,7 +330,7 @@ def test_diagnostics_has_the_contract_keys():
 def test_reset_with_a_holding_torque_starts_bumpless():
     # With q constant and no error, the first command equals the torque the history was
     # filled with: the law takes over the drive's holding torque instead of dropping to 0.
-    ctrl = make_controller('aitsm', paper('aitsm'), 0.001)
+    ctrl = make_controller('aitsm', defaults('aitsm'), 0.001)
     hold = np.array([10.15, 1.77])
     q0 = np.array([0.1, -0.1])
     ctrl.reset(q0, tau0=hold)

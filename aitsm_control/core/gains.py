@@ -26,8 +26,10 @@ NAMES = 'names'  # list of strings
 class ParamSpec:
     """What one parameter is and which values it may take.
 
-    The range is ``lower < x`` (``lower_open``) or ``lower <= x``, and likewise ``upper``;
-    ``None`` means unbounded. Cross-parameter rules (``mu2 > mu1``, ``theta0 <= theta_max``,
+    ``paper`` is the paper's value (``None`` where the paper gives none) and ``default`` the
+    package's default, which is the paper's value unless ``note`` says why not. The range
+    is ``lower < x`` (``lower_open``) or ``lower <= x``, and likewise ``upper``; ``None``
+    means unbounded. Cross-parameter rules (``mu2 > mu1``, ``theta0 <= theta_max``,
     ``eta`` a multiple of ``dt``, cutoffs below Nyquist) are checked by the gain classes.
     """
 
@@ -41,6 +43,7 @@ class ParamSpec:
     upper: float | None = None
     upper_open: bool = False
     note: str = ''
+    default: object = None
 
     def range_text(self):
         """The valid range in interval notation, e.g. ``(0, 1)`` or ``>= 0``."""
@@ -68,9 +71,9 @@ class ParamSpec:
 
 
 def _spec(name, kind, unit, description, paper=None, lower=None, lower_open=False,
-          upper=None, upper_open=False, note=''):
+          upper=None, upper_open=False, note='', default=None):
     return ParamSpec(name, kind, unit, description, paper, lower, lower_open, upper,
-                     upper_open, note)
+                     upper_open, note, paper if default is None else default)
 
 
 _POSITIVE = {'lower': 0.0, 'lower_open': True}
@@ -95,17 +98,19 @@ _COMMON_TAIL = [
           'needs 0 < m_bar < 2 M(q).', [0.012, 0.012], **_POSITIVE),
     _spec('eta', SCALAR, 's', 'TDE delay (13); a whole number of sample periods, d = eta/dt.',
           0.002, **_POSITIVE),
-    _spec('boundary', PER_JOINT, 'm/s', 'Boundary layer of sat(s/boundary), which replaces '
+    _spec('boundary', PER_JOINT, 'rad/s', 'Boundary layer of sat(s/boundary), which replaces '
           "sgn(s) as in the paper's experiments.", [0.06, 0.06], **_POSITIVE),
     _spec('effort_limit', PER_JOINT, 'N m', 'Output clip |tau| <= effort_limit; the clipped '
-          'torque is what TDE remembers.', [40.0, 40.0], **_POSITIVE,
+          'torque is what TDE remembers.', None, **_POSITIVE, default=[40.0, 40.0],
           note='not in the paper: 1.27 N m x 33 reduction, less losses'),
     _spec('velocity_cutoff_hz', SCALAR, 'Hz', 'First-order low-pass on the differenced joint '
-          'velocity; 0 = off.', 0.0, **_NON_NEGATIVE, note='the paper mentions filters, '
-          'gives no cutoff'),
+          'velocity; 0 = off.', None, **_NON_NEGATIVE, default=10.0,
+          note='not in the paper, which mentions filters but gives no cutoff; see README '
+          '"Filters"'),
     _spec('acceleration_cutoff_hz', SCALAR, 'Hz', 'First-order low-pass on the TDE '
-          'acceleration (14); 0 = off.', 0.0, **_NON_NEGATIVE,
-          note='the paper mentions filters, gives no cutoff'),
+          'acceleration (14); 0 = off.', None, **_NON_NEGATIVE, default=10.0,
+          note='not in the paper, which mentions filters but gives no cutoff; see README '
+          '"Filters"'),
 ]
 
 AITSM_SPECS = _COMMON_HEAD + [
@@ -113,9 +118,9 @@ AITSM_SPECS = _COMMON_HEAD + [
           [0.35, 0.25], **_NON_NEGATIVE),
     _spec('lambda', SCALAR, '-', 'Power of the fast-TSM reaching term (8).', 0.8,
           **_UNIT_OPEN),
-    _spec('mu1', PER_JOINT, '1/m', 'Growth rate of theta when |s| > delta (9).', [4.5, 9.0],
+    _spec('mu1', PER_JOINT, '1/rad', 'Growth rate of theta when |s| > delta (9).', [4.5, 9.0],
           **_POSITIVE),
-    _spec('mu2', PER_JOINT, '1/m', 'Decay rate of theta when |s| <= delta (9); mu2 > mu1.',
+    _spec('mu2', PER_JOINT, '1/rad', 'Decay rate of theta when |s| <= delta (9); mu2 > mu1.',
           [9.0, 12.0], **_POSITIVE),
     _spec('theta_max', PER_JOINT, '-', 'Upper bound of the adaptive variable theta (9).',
           [0.2, 0.2], **_POSITIVE),
@@ -134,7 +139,7 @@ AITSM_SPECS = _COMMON_HEAD + [
 ] + _COMMON_TAIL
 
 ITSM_SPECS = _COMMON_HEAD + [
-    _spec('mu', PER_JOINT, '1/m', 'Growth rate of theta when |s| > delta; theta never '
+    _spec('mu', PER_JOINT, '1/rad', 'Growth rate of theta when |s| > delta; theta never '
           'decreases (17).', [0.02, 0.1], **_POSITIVE),
     _spec('delta', PER_JOINT, 'rad/s', 'Dead band on |s| below which theta holds.',
           [0.035, 0.04], **_POSITIVE),

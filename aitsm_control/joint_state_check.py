@@ -1,0 +1,183 @@
+"""Checking JointState and JointTrajectory messages before they reach the law (ROS-free).
+
+A driver's ``sensor_msgs/JointState`` may list more joints than the controller drives, in any
+order. :class:`JointStateSelector` picks the controlled joints by name and refuses a message
+that would feed the law garbage:
+
+- a controlled joint is missing;
+- a name appears twice;
+- ``position`` does not have one entry per name, or ``velocity`` / ``effort`` are neither
+  empty nor one per name (the JointState rule: all arrays the same size, or empty);
+- a position of a controlled joint is NaN or infinite.
+
+The law uses the positions only; velocity and effort values are not checked.
+:meth:`JointStateSelector.effort` gives the controlled joints' efforts (the torque being
+applied), which the controller uses to start the law without a bump.
+
+>>> sel = JointStateSelector(['joint1', 'joint2'])
+>>> sel.select(['joint2', 'gripper', 'joint1'], [0.2, 9.0, 0.1], [], [])
+array([0.1, 0.2])
+>>> sel.check(['joint1'], [0.1], [], [])
+(None, "missing joint(s) 'joint2' (message has 'joint1')")
+
+:func:`trajectory_point` does the same for the first point of a ``JointTrajectory`` sent to
+``controller/reference``.
+"""
+
+import math
+
+import numpy as np
+
+
+class JointStateRejected(ValueError):
+    """A JointState that must not reach the law; the message says why."""
+
+
+class JointStateSelector:
+    """Pick the controlled joints' positions out of JointState arrays.
+
+    Parameters
+    ----------
+    joint_names : sequence of str
+        Controlled joints, in the law's order.
+
+    Notes
+    -----
+    The name-to-index map of the last accepted ``name`` list is cached: a driver sends the
+    same names every time, so the per-message cost is a comparison and a gather.
+    """
+
+    def __init__(self, joint_names):
+        self.joint_names = tuple(joint_names)
+        if not self.joint_names or len(set(self.joint_names)) != len(self.joint_names):
+            raise ValueError(f'joint_names {list(self.joint_names)!r}: expected distinct names')
+        self._cached_names = None
+        self._cached_index = None
+
+    def _index(self, names):
+        names = tuple(names)
+        if names == self._cached_names:
+            return self._cached_index
+        if len(set(names)) != len(names):
+            dup = sorted({n for n in names if names.count(n) > 1})
+            raise JointStateRejected(f'duplicated joint name(s) {_quoted(dup)}')
+        where = {n: i for i, n in enumerate(names)}
+        missing = [n for n in self.joint_names if n not in where]
+        if missing:
+            raise JointStateRejected(f'missing joint(s) {_quoted(missing)} (message has '
+                                     f'{_quoted(names) or "no names"})')
+        index = np.array([where[n] for n in self.joint_names], dtype=np.intp)
+        self._cached_names, self._cached_index = names, index
+        return index
+
+    def select(self, names, position, velocity=(), effort=()):
+        """Positions of the controlled joints, in ``joint_names`` order.
+
+        Parameters
+        ----------
+        names : sequence of str
+        position, velocity, effort : sequence of float
+            The JointState arrays (``velocity`` and ``effort`` may be empty).
+
+        Returns
+        -------
+        (n,) ndarray [rad]
+
+        Raises
+        ------
+        JointStateRejected
+            Saying which rule the message breaks.
+        """
+        n_names = len(names)
+        if len(position) != n_names:
+            raise JointStateRejected(f'position has {len(position)} entries for {n_names} '
+                                     'names')
+        for label, arr in (('velocity', velocity), ('effort', effort)):
+            if len(arr) not in (0, n_names):
+                raise JointStateRejected(f'{label} has {len(arr)} entries for {n_names} names '
+                                         '(must be empty or one per name)')
+        index = self._index(names)
+        q = np.asarray(position, dtype=float)[index]
+        if not np.all(np.isfinite(q)):
+            bad = [f'{n}={v!r}' for n, v in zip(self.joint_names, q.tolist(), strict=True)
+                   if not math.isfinite(v)]
+            raise JointStateRejected(f'non-finite position {", ".join(bad)}')
+        return q
+
+    def effort(self, names, effort):
+        """Efforts of the controlled joints from a message :meth:`select` accepted.
+
+        Parameters
+        ----------
+        names, effort : sequence
+            The JointState's ``name`` and ``effort``.
+
+        Returns
+        -------
+        (n,) ndarray [N m] or None
+            ``None`` if ``effort`` is empty or a controlled joint's value is not finite.
+        """
+        if len(effort) == 0:
+            return None
+        tau = np.asarray(effort, dtype=float)[self._index(names)]
+        return tau if np.all(np.isfinite(tau)) else None
+
+    def check(self, names, position, velocity=(), effort=()):
+        """Like :meth:`select`, but returns ``(q, None)`` or ``(None, reason)``."""
+        try:
+            return self.select(names, position, velocity, effort), None
+        except JointStateRejected as exc:
+            return None, str(exc)
+
+
+def trajectory_point(joint_names, names, positions, velocities=(), accelerations=()):
+    """Reference of the controlled joints from one ``JointTrajectoryPoint``.
+
+    Parameters
+    ----------
+    joint_names : sequence of str
+        Controlled joints, in the law's order.
+    names : sequence of str
+        ``JointTrajectory.joint_names``.
+    positions, velocities, accelerations : sequence of float
+        The point's arrays; ``velocities`` and ``accelerations`` may be empty (then 0).
+
+    Returns
+    -------
+    qd, dqd, ddqd : (n,) ndarray [rad, rad/s, rad/s^2]
+
+    Raises
+    ------
+    JointStateRejected
+        For a missing or duplicated joint, arrays of the wrong length or non-finite values.
+    """
+    names = tuple(names)
+    if len(set(names)) != len(names):
+        dup = sorted({n for n in names if names.count(n) > 1})
+        raise JointStateRejected(f'duplicated joint name(s) {_quoted(dup)}')
+    where = {n: i for i, n in enumerate(names)}
+    missing = [n for n in joint_names if n not in where]
+    if missing:
+        raise JointStateRejected(f'missing joint(s) {_quoted(missing)} (message has '
+                                 f'{_quoted(names) or "no names"})')
+    index = np.array([where[n] for n in joint_names], dtype=np.intp)
+    out = []
+    for label, arr, optional in (('positions', positions, False),
+                                 ('velocities', velocities, True),
+                                 ('accelerations', accelerations, True)):
+        if optional and len(arr) == 0:
+            out.append(np.zeros(len(index)))
+            continue
+        if len(arr) != len(names):
+            raise JointStateRejected(f'{label} has {len(arr)} entries for {len(names)} joint '
+                                     'names' + (' (must be empty or one per name)'
+                                                if optional else ''))
+        x = np.asarray(arr, dtype=float)[index]
+        if not np.all(np.isfinite(x)):
+            raise JointStateRejected(f'non-finite {label} {x.tolist()!r}')
+        out.append(x)
+    return tuple(out)
+
+
+def _quoted(names):
+    return ', '.join(repr(n) for n in names)

@@ -1,0 +1,205 @@
+"""Closed loop over real DDS: the simulator and the controller as two processes.
+
+Both start with the shipped params files (``config/simulator.yaml`` and
+``config/<kind>.yaml``) in a random ROS_DOMAIN_ID and namespace of their own. The test
+process only listens: ``joint_states``, ``joint_commands`` and ``controller/state``.
+
+What is checked, for both laws:
+
+- ``joint_states`` arrives at >= 900 Hz (from the stamps, after the first second);
+- every command is finite, within the 40 N m effort limit, and carries the stamp of a
+  JointState the simulator published; the last one is the zero sent on shutdown;
+- tracking: ``max |e| < TRACKING_BOUND_DEG`` over ``TRACKING_WINDOW_S``.
+
+Tracking, measured on this 2-core machine with other jobs running: the arm starts at
+(5, -5) deg with qd(0) = 0; the shipped files have 10 Hz velocity and acceleration filters.
+The max |e| over 3-10 s was 0.82-0.93 / 0.31-0.39 deg (joint 1 / joint 2) for aitsm, and
+0.73-0.76 / 0.42 deg for itsm, in 2 runs each. Over 6-10 s it was 0.30-0.36 / 0.05 and
+0.37-0.39 / 0.05-0.11 deg. With other test suites running beside it (some 900 late ticks
+in 10 s) it grew to 2.6 / 1.5 deg. The bound, 5 deg from 3 s on, leaves margin for such
+load, and still fails an unstable or wrongly wired loop by far: with both filters off,
+joint 2 can wind up to hundreds of degrees.
+"""
+
+import os
+import random
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from aitsm_control.state_layout import decode_state
+
+REPO = Path(__file__).resolve().parents[1]
+CONFIG = REPO / 'config'
+LIMIT = 40.0
+MIN_RATE_HZ = 900.0
+RUN_S = 10.0
+TRACKING_WINDOW_S = (3.0, RUN_S)
+TRACKING_BOUND_DEG = 5.0
+START_TIMEOUT = 30.0
+
+pytestmark = pytest.mark.slow
+
+
+def _start(module, params_file, domain, namespace, log_path, extra_args=()):
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED='1')
+    env['PYTHONPATH'] = os.pathsep.join([str(REPO), env.get('PYTHONPATH', '')]).rstrip(
+        os.pathsep)
+    log = open(log_path, 'wb')  # noqa: SIM115 - closed by _stop
+    proc = subprocess.Popen(
+        [sys.executable, '-m', module, '--ros-args', '--params-file', str(params_file),
+         '-r', f'__ns:={namespace}', *extra_args],
+        cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT)
+    return proc, log
+
+
+def _stop(proc, log):
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(15.0)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    log.close()
+    return proc.returncode
+
+
+class Listener:
+    """Collects everything the loop publishes, on a background EventsExecutor.
+
+    Raw subscriptions (serialized bytes, decoded after the run) and the EventsExecutor keep
+    the cost of three 1 kHz streams low: the test process shares two cores with the two
+    nodes it measures, and a slow listener loses samples.
+    """
+
+    def __init__(self, domain, namespace):
+        os.environ['ROS_DOMAIN_ID'] = str(domain)
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain)
+        self.node = Node('listener', namespace=namespace, context=self.context)
+        self.joint_states, self.commands, self.states = [], [], []
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20000,
+                         reliability=ReliabilityPolicy.RELIABLE)
+        for msg_type, topic, sink in ((JointState, 'joint_states', self.joint_states),
+                                      (JointState, 'joint_commands', self.commands),
+                                      (Float64MultiArray, 'controller/state', self.states)):
+            self.node.create_subscription(msg_type, topic, sink.append, qos, raw=True)
+        self.executor = EventsExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self):
+        while self.context.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except Exception:
+                if self.context.ok():
+                    raise
+
+    def last_t(self):
+        if not self.states:
+            return -1.0
+        msg = deserialize_message(self.states[-1], Float64MultiArray)
+        return decode_state(msg.data, msg.layout)['t'][0]
+
+    def close(self):
+        self.executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+        self._thread.join(timeout=5.0)
+
+
+def run_loop(tmp_path, kind, controller_args=()):
+    """Run simulator + controller until the controller's t passes RUN_S; return the data."""
+    domain = random.SystemRandom().randint(1, 101)
+    namespace = f'/loop{random.SystemRandom().getrandbits(40):010x}'
+    listener = Listener(domain, namespace)
+    sim = _start('aitsm_control.simulator_node', CONFIG / 'simulator.yaml', domain,
+                 namespace, tmp_path / 'simulator.log')
+    ctl = _start('aitsm_control.controller_node', CONFIG / f'{kind}.yaml', domain, namespace,
+                 tmp_path / 'controller.log', controller_args)
+    try:
+        deadline = time.monotonic() + START_TIMEOUT + 3 * RUN_S
+        while listener.last_t() < RUN_S and time.monotonic() < deadline:
+            if sim[0].poll() is not None or ctl[0].poll() is not None:
+                break
+            time.sleep(0.1)
+    finally:
+        codes = (_stop(*ctl), _stop(*sim))
+        listener.close()
+    logs = {name: (tmp_path / f'{name}.log').read_text(errors='replace')
+            for name in ('simulator', 'controller')}
+    assert codes == (0, 0), logs
+    assert listener.last_t() >= RUN_S, logs
+    joint_states = [deserialize_message(b, JointState) for b in listener.joint_states]
+    commands = [deserialize_message(b, JointState) for b in listener.commands]
+    states = [decode_state(m.data, m.layout) for m in
+              (deserialize_message(b, Float64MultiArray) for b in listener.states)]
+    return {
+        'states': {k: np.array([s[k] for s in states]) for k in states[0]},
+        'js_stamps': np.array([m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
+                               for m in joint_states]),
+        'js_stamp_set': {(m.header.stamp.sec, m.header.stamp.nanosec)
+                         for m in joint_states},
+        'cmd_stamps': [(m.header.stamp.sec, m.header.stamp.nanosec)
+                       for m in commands],
+        'efforts': np.array([m.effort for m in commands]),
+        'cmd_names': {tuple(m.name) for m in commands},
+        'logs': logs,
+    }
+
+
+def check_plumbing(run):
+    stamps = run['js_stamps']
+    window = stamps[stamps > stamps[0] + 1.0]
+    rate = (len(window) - 1) / (window[-1] - window[0])
+    assert rate >= MIN_RATE_HZ, f'joint_states at {rate:.0f} Hz'
+    efforts = run['efforts']
+    assert efforts.shape[0] > 0.5 * RUN_S * 1000.0
+    assert efforts.shape[1] == 2
+    assert np.all(np.isfinite(efforts)) and np.all(np.abs(efforts) <= LIMIT)
+    assert run['cmd_names'] == {('joint1', 'joint2')}
+    # Commands carry the stamp of the JointState they were computed from (checked exactly
+    # in test_controller_node.py). Here the listener may miss samples the controller saw
+    # when the machine is busy (the publisher keeps the last 10), so this only asks that
+    # most stamps are ones the simulator published. The zero on shutdown is computed from
+    # none.
+    computed = run['cmd_stamps'][:-1]
+    seen = sum(stamp in run['js_stamp_set'] for stamp in computed)
+    print(f'joint_states at {rate:.0f} Hz; {seen} of {len(computed)} command stamps seen '
+          'on joint_states')
+    assert seen >= 0.5 * len(computed), f'{seen} of {len(computed)} stamps match'
+    assert np.all(efforts[-1] == 0.0)
+
+
+def tracking_error_deg(run):
+    s = run['states']
+    lo, hi = TRACKING_WINDOW_S
+    mask = (s['t'][:, 0] >= lo) & (s['t'][:, 0] <= hi)
+    return np.degrees(np.abs(s['e'][mask]).max(axis=0))
+
+
+@pytest.mark.parametrize('kind', ['aitsm', 'itsm'])
+def test_closed_loop_tracks(tmp_path, kind):
+    run = run_loop(tmp_path, kind)
+    check_plumbing(run)
+    err = tracking_error_deg(run)
+    print(f'{kind}: max |e| over {TRACKING_WINDOW_S} s = {err.round(3)} deg, '
+          f'late ticks {run["states"]["late_ticks"][-1, 0]:.0f}')
+    assert np.all(err < TRACKING_BOUND_DEG), f'max |e| = {err} deg'
