@@ -305,14 +305,14 @@ def _pair_text(run, key, digits=3, scale=1.0):
     return ' / '.join(MISSING if v is None else f'{scale * v:.{digits}f}' for v in run[key])
 
 
-def _extra_table(runs):
+def _extra_table(runs, wall_time=True):
     header = ['run', 'RMSE (deg)', 'MAXE (deg)', 'effort RMS (N·m)', 'chattering (N·m)',
               'at limit (%)', 'theta peak', 'theta final', 'k_hat peak (1/s)',
               'k_hat final (1/s)', 'rho3_hat / A_hat peak (rad/s²)',
-              'rho3_hat / A_hat final (rad/s²)', 'wall (s)']
+              'rho3_hat / A_hat final (rad/s²)'] + (['wall (s)'] if wall_time else [])
     rows = []
     for run in runs:
-        wall = run.get('wall_time_s')
+        wall = [_fmt(run.get('wall_time_s'), 2)] if wall_time else []
         rows.append([
             run.get('name') or f'{run["scenario"]}_{run["controller"]}_T{run["period_s"]:g}',
             _pair_text(run, 'rmse_deg'), _pair_text(run, 'maxe_deg'),
@@ -321,8 +321,7 @@ def _extra_table(runs):
             _pair_text(run, 'theta_peak'), _pair_text(run, 'theta_final'),
             _pair_text(run, 'k_hat_peak'), _pair_text(run, 'k_hat_final'),
             _pair_text(run, 'rho3_hat_peak'), _pair_text(run, 'rho3_hat_final'),
-            _fmt(wall, 2),
-        ])
+        ] + wall)
     return _table(header, rows)
 
 
@@ -404,6 +403,35 @@ def _findings(runs):
     return lines
 
 
+def paper_tables_markdown(runs, level=2, wall_time=True):
+    """The paper's Tables 1-3 and the extra metrics per run, as markdown.
+
+    Parameters
+    ----------
+    runs : list of dict
+        ``results['runs']``.
+    level : int
+        Heading level of the table titles (2 in ``report.md``; the README uses 3).
+    wall_time : bool
+        Include each run's wall time (the README leaves it out: it is not reproducible).
+    """
+    h = '#' * level
+    lines = [f'{h} Table 1. RMSE of the steady control errors', '']
+    lines += _comparison_table(runs, 'rmse_deg')
+    lines += ['', f'{h} Table 2. MAXE of the steady control errors', '']
+    lines += _comparison_table(runs, 'maxe_deg')
+    lines += ['', f'{h} Table 3. Proposed law with 0.5 kg load and with no load (T = 40 s)',
+              '']
+    lines += _payload_table(runs)
+    lines += ['', f'{h} Extra metrics per run', '',
+              'Per joint "joint 1 / joint 2". Effort RMS, chattering index (RMS of the '
+              'tick-to-tick change of the command) and share of ticks at the effort limit over '
+              'the window; adaptive values over the whole run (peak) and at its end (final). '
+              'For Controller 2, k_hat is the constant k1 and rho3_hat is A_hat.', '']
+    lines += _extra_table(runs, wall_time)
+    return '\n'.join(lines) + '\n'
+
+
 def render_markdown(results, figures=()):
     """The text of ``report.md``.
 
@@ -429,19 +457,8 @@ def render_markdown(results, figures=()):
         "measured (encoder) joint angle, as in the paper. Each cell: this trial (the paper's "
         f"value on Polaris-I). {MISSING} = run not in this trial. The paper's numbers are "
         'for comparison of shape, not to match.', '',
-        '## Table 1. RMSE of the steady control errors', '',
     ]
-    lines += _comparison_table(runs, 'rmse_deg')
-    lines += ['', '## Table 2. MAXE of the steady control errors', '']
-    lines += _comparison_table(runs, 'maxe_deg')
-    lines += ['', '## Table 3. Proposed law with 0.5 kg load and with no load (T = 40 s)', '']
-    lines += _payload_table(runs)
-    lines += ['', '## Extra metrics per run', '',
-              'Per joint "joint 1 / joint 2". Effort RMS, chattering index (RMS of the '
-              'tick-to-tick change of the command) and share of ticks at the effort limit over '
-              'the window; adaptive values over the whole run (peak) and at its end (final). '
-              'For Controller 2, k_hat is the constant k1 and rho3_hat is A_hat.', '']
-    lines += _extra_table(runs)
+    lines += paper_tables_markdown(runs).splitlines()
     lines += ['', '## Findings', '']
     lines += _findings(runs)
     timing = results.get('timing')
