@@ -59,6 +59,13 @@ def _sign(x):
 
 
 @njit(cache=True, inline='always')
+def _slots(k, d, dt):
+    """Ring-buffer slots of q[k-1], q[k-d], q[k-2d] (length 2d), tau[k-d] (length d)."""
+    n2 = 2 * d
+    return (k - 1) % n2, (k - d) % n2, k % n2, k % d, 1.0 / ((d * dt) * (d * dt))
+
+
+@njit(cache=True, inline='always')
 def _front(j, q, qd, dqd, G, S, D, q_hist, i1, first, a_vel, dt, gamma1, gamma2):
     """Steps 1-3 for joint j: errors, velocity, integrand and its integral."""
     e = qd[j] - q[j]
@@ -103,9 +110,7 @@ def _back(j, u, q, G, S, D, q_hist, tau_hist, i_d, i_2d, i_tau, a_acc, inv_eta_s
 @njit(cache=True)
 def _aitsm_tick(q, qd, dqd, ddqd, G, S, D, q_hist, tau_hist, k, first, a_vel, a_acc, dt, d,
                 gamma1, gamma2, lam, out):
-    n2 = 2 * d
-    i1, i_d, i_2d, i_tau = (k - 1) % n2, (k - d) % n2, k % n2, k % d
-    inv_eta_sq = 1.0 / ((d * dt) * (d * dt))
+    i1, i_d, i_2d, i_tau, inv_eta_sq = _slots(k, d, dt)
     for j in range(q.shape[0]):
         de, integrand, integral = _front(j, q, qd, dqd, G, S, D, q_hist, i1, first, a_vel,
                                          dt, gamma1, gamma2)
@@ -145,9 +150,7 @@ def _aitsm_tick(q, qd, dqd, ddqd, G, S, D, q_hist, tau_hist, k, first, a_vel, a_
 @njit(cache=True)
 def _itsm_tick(q, qd, dqd, ddqd, G, S, D, q_hist, tau_hist, k, first, a_vel, a_acc, dt, d,
                gamma1, gamma2, lam, out):
-    n2 = 2 * d
-    i1, i_d, i_2d, i_tau = (k - 1) % n2, (k - d) % n2, k % n2, k % d
-    inv_eta_sq = 1.0 / ((d * dt) * (d * dt))
+    i1, i_d, i_2d, i_tau, inv_eta_sq = _slots(k, d, dt)
     for j in range(q.shape[0]):
         de, integrand, integral = _front(j, q, qd, dqd, G, S, D, q_hist, i1, first, a_vel,
                                          dt, gamma1, gamma2)
