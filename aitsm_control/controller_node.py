@@ -36,7 +36,7 @@ import rclpy
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.duration import Duration
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
@@ -447,9 +447,33 @@ class ControllerNode(Node):
         return True
 
 
-def _raise_keyboard_interrupt(signum, frame):
-    del signum, frame
-    raise KeyboardInterrupt
+class _StopRequest:
+    """SIGINT / SIGTERM handler that only sets a flag; the spin loop checks it.
+
+    Raising KeyboardInterrupt from the handler would surface inside whatever C++ call the
+    main thread is in (rclpy's message take, for one), as a pybind11 RuntimeError instead
+    of a clean stop.
+    """
+
+    def __init__(self):
+        self.requested = False
+        signal.signal(signal.SIGINT, self)
+        signal.signal(signal.SIGTERM, self)
+
+    def __call__(self, signum, frame):
+        del signum, frame
+        self.requested = True
+
+
+def _spin_until_stopped(node, stop):
+    # The wait returns at every 1 kHz tick, so a signal is seen within a millisecond.
+    executor = SingleThreadedExecutor(context=node.context)
+    executor.add_node(node)
+    try:
+        while not stop.requested and node.context.ok():
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        executor.remove_node(node)
 
 
 def main(args=None):
@@ -462,20 +486,19 @@ def main(args=None):
         command line or the params file cannot be read.
     """
     # rclpy's own signal handler would shut the context down on Ctrl-C, before the zero
-    # command could be sent: SIGINT and SIGTERM raise KeyboardInterrupt instead (also when
+    # command could be sent: SIGINT and SIGTERM end the spin loop instead (also when
     # the parent left SIGINT ignored, as a non-interactive shell does for '&' jobs).
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # rclpy raises RCLError for a missing or unparsable params file
         print(f'[{NODE_NAME}] cannot start: {exc}', file=sys.stderr)
         return 2
-    signal.signal(signal.SIGINT, _raise_keyboard_interrupt)
-    signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
+    stop = _StopRequest()
     node = None
     try:
         node = ControllerNode(cli_args=sys.argv if args is None else args)
         # SingleThreadedExecutor; the EventsExecutor is measured in a later issue.
-        rclpy.spin(node)
+        _spin_until_stopped(node, stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ValueError as exc:
