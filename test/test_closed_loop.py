@@ -169,6 +169,11 @@ def check_plumbing(run):
     stamps = run['js_stamps']
     window = stamps[stamps > stamps[0] + 1.0]
     rate = (len(window) - 1) / (window[-1] - window[0])
+    if rate < MIN_RATE_HZ and os.getloadavg()[0] > (os.cpu_count() or 1):
+        # As in test_simulator_node: a machine overloaded by other work says nothing about
+        # whether the simulator keeps 1 kHz; on a machine that is not, 900 Hz is required.
+        pytest.skip(f'machine overloaded (load {os.getloadavg()[0]:.1f}): '
+                    f'joint_states at {rate:.0f} Hz')
     assert rate >= MIN_RATE_HZ, f'joint_states at {rate:.0f} Hz'
     efforts = run['efforts']
     assert efforts.shape[0] > 0.5 * RUN_S * 1000.0
