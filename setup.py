@@ -27,6 +27,7 @@ setup(
             'simulator = aitsm_control.simulator_node:main',
             'trial = aitsm_control.trial:main',
             'recorder = aitsm_control.recorder_node:main',
+            'report = aitsm_control.report_cli:main',
         ],
     },
 )

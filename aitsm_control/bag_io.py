@@ -227,6 +227,40 @@ class Bag:
         for _, timestamp, data in self._reader.messages(connections, start=start, stop=stop):
             yield timestamp, data
 
+    def raw_messages_of(self, topics):
+        """Serialized messages of several topics in one pass over the bag, in receive order.
+
+        Each topic costs a pass over the whole file with the pure-Python MCAP reader; read
+        together, they cost one.
+
+        Yields
+        ------
+        tuple of (str, str, int, bytes)
+            Topic, message type, receive timestamp [ns] and the CDR-serialized message.
+
+        Raises
+        ------
+        BagError
+            If a topic is not in the bag.
+        """
+        connections = self._connections(list(topics))
+        for connection, timestamp, data in self._reader.messages(connections):
+            yield connection.topic, connection.msgtype, timestamp, data
+
+    def deserialize(self, data, msgtype):
+        """Decode one serialized message of ``msgtype`` (as :meth:`raw_messages` yields).
+
+        Raises
+        ------
+        BagError
+            If it cannot be decoded.
+        """
+        try:
+            return self._open_reader().deserialize(data, msgtype)
+        except _READ_ERRORS as exc:
+            raise BagError(f'cannot decode a {msgtype} message in {str(self.path)!r}: '
+                           f'{exc}') from None
+
     def messages(self, topic, start=None, stop=None):
         """Iterate over the deserialized messages of a topic in receive order.
 

@@ -430,11 +430,15 @@ class _Checker:
                 msg.effort = [math.nan] * len(self.names)
                 js_pub.publish(msg)
 
+            # The last valid command is re-sent between the NaN ones, so that a driver's
+            # command watchdog (the simulator's command_timeout) does not fire meanwhile.
             end = time.monotonic() + 0.3
             changed = None
             while time.monotonic() < end:
                 send_nan()
-                _spin_for(self.ex, 1.0 / COMMAND_RESEND_HZ)
+                _spin_for(self.ex, 0.5 / COMMAND_RESEND_HZ)
+                send_js(last_good)
+                _spin_for(self.ex, 0.5 / COMMAND_RESEND_HZ)
                 last = self.col.last
                 seen = _effort_of(last, self.names) if last is not None else None
                 if seen is None or any(

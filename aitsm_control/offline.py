@@ -29,6 +29,7 @@ Runs are independent and deterministic (the plant's noise generator is seeded at
 This module never imports rclpy.
 """
 
+import math
 import multiprocessing
 import os
 import time
@@ -37,6 +38,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 import numpy as np
 
 from .core import make_controller
+from .core.laws import DIAGNOSTIC_NAMES
 from .plant import FlexibleJointArm
 from .report import RunRecord
 
@@ -117,18 +119,22 @@ def run_offline(spec, controller_params, arm_params, progress=None):
     q_meas[0], _, effort_0 = arm.measure()
     controller.reset(q_meas[0], tau0=effort_0)
     nonfinite_ticks = 0
-    step, diagnostics = controller.step, controller.diagnostics
+    step = controller.step
+    # The live diagnostics array (no per-tick dict of copies: a third of the tick's cost).
+    d = controller.diagnostic_array()
+    i_theta, i_k_hat, i_rho3, i_s, i_raw = (DIAGNOSTIC_NAMES.index(name) for name in (
+        'theta', 'k_hat', 'rho3_hat', 's', 'tau_raw'))
+    isfinite = math.isfinite
     arm_step, arm_measure = arm.step, arm.measure
     wall_start = time.perf_counter()
     for k in range(n_ticks):
         q_true[k] = arm.q
         tau[k] = command = step(q_meas[k], qd[k], dqd[k], ddqd[k])
-        d = diagnostics()
-        theta[k] = d['theta']
-        k_hat[k] = d['k_hat']
-        rho3_hat[k] = d['rho3_hat']
-        s[k] = d['s']
-        if d['nonfinite'].any():
+        theta[k] = d[i_theta]
+        k_hat[k] = d[i_k_hat]
+        rho3_hat[k] = d[i_rho3]
+        s[k] = d[i_s]
+        if not all(map(isfinite, d[i_raw].tolist())):
             nonfinite_ticks += 1
         arm_step(command)
         measured, _, effort[k] = arm_measure()
@@ -190,9 +196,10 @@ def run_matrix(specs, controller_params, arm_params, jobs=1, on_done=None, on_pr
     Parameters
     ----------
     specs : sequence of RunSpec
-    controller_params : mapping of str to mapping
+    controller_params : mapping of str to mapping, or sequence of mapping
         ``ros__parameters`` per law kind (``'aitsm'``, ``'itsm'``); every kind used by
-        ``specs`` must be present.
+        ``specs`` must be present. Or one mapping per run, in the order of ``specs`` (a
+        sweep over gain sets, ``bench/sweep.py``).
     arm_params : ArmParams
     jobs : int
         Worker processes, >= 1. With 1 the runs go one after the other in this process.
@@ -216,10 +223,17 @@ def run_matrix(specs, controller_params, arm_params, jobs=1, on_done=None, on_pr
     specs = list(specs)
     if isinstance(jobs, bool) or int(jobs) != jobs or jobs < 1:
         raise ValueError(f'jobs = {jobs!r}: must be an integer >= 1')
-    missing = sorted({s.controller for s in specs} - set(controller_params))
-    if missing:
-        raise ValueError(f'no controller parameters given for {", ".join(missing)}')
-    job_list = [(i, s, controller_params[s.controller], arm_params) for i, s in enumerate(specs)]
+    if isinstance(controller_params, (list, tuple)):  # one mapping per run (a gain sweep)
+        if len(controller_params) != len(specs):
+            raise ValueError(f'{len(controller_params)} controller parameter sets for '
+                             f'{len(specs)} runs: give one per run, or a mapping by law')
+        per_run = list(controller_params)
+    else:
+        missing = sorted({s.controller for s in specs} - set(controller_params))
+        if missing:
+            raise ValueError(f'no controller parameters given for {", ".join(missing)}')
+        per_run = [controller_params[s.controller] for s in specs]
+    job_list = [(i, s, per_run[i], arm_params) for i, s in enumerate(specs)]
     records = [None] * len(specs)
     if jobs == 1 or len(specs) <= 1:
         for job in job_list:

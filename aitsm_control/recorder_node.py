@@ -11,7 +11,8 @@ storage, CDR serialization, message definitions, type hashes and the publishers'
 profiles in the topic metadata. Topics whose first publisher appears later are picked up by
 periodic discovery. The controller node's parameter values are written once, when it answers,
 as a ``rcl_interfaces/msg/ParameterEvent`` on ``~/initial_parameters``; later changes are in
-the recorded ``/parameter_events``. ``aitsm_control.bag_io`` reads all of it back.
+the recorded ``/parameter_events``; the nodes of ``parameter_nodes`` (e.g. ``[simulator]``)
+are snapshotted after it, the same way. ``aitsm_control.bag_io`` reads all of it back.
 
 SIGINT (Ctrl-C) and SIGTERM stop the recording cleanly: messages already delivered are
 written, the bag is closed with its ``metadata.yaml``, and a summary of messages received and
@@ -22,6 +23,7 @@ output directory that already exists; nothing in it is touched).
 
 import argparse
 import importlib
+import math
 import os
 import queue
 import signal
@@ -41,6 +43,7 @@ from rclpy.exceptions import InvalidParameterTypeException, ParameterUninitializ
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
@@ -79,10 +82,24 @@ DEFAULT_CONTROLLER_NODE = 'controller'
 # rmw_fastrtps (Jazzy) as soon as a message-lost event fires: it takes the event without the
 # "changed" flag set and so locks the reader while holding the event mutex, which the
 # middleware's receive thread holds the other way round (ros2/rmw_fastrtps#890). A recorder
-# that hangs when messages are lost would lose the whole bag, so it is not offered.
+# that hangs when messages are lost would lose the whole bag, so it is not the default. It
+# is offered (``executor: events``) without any message-lost callback armed, so that event
+# is never taken: for recordings checked by their content, as trial checks a lockstep run's
+# bag tick by tick.
+
+#: Values of the ``executor`` parameter, the default first. ``events`` is rclpy's
+#: EventsExecutor, some 2-3 times less CPU per message (0.12-0.14 against 0.33-0.35 ms per
+#: 1 kHz message in a lockstep trial here), without the middleware's loss reports (see the
+#: note above).
+EXECUTORS = ('single', 'events')
 
 EXIT_OK = 0
 EXIT_FAILURE = 1
+#: Free disk space the writer keeps for closing the bag: the pending chunk (the MCAP writer
+#: flushes at 1 MiB), the summary and metadata.yaml, plus what is written between checks.
+CLOSE_RESERVE_BYTES = 2**20 + 2**18
+#: The free space is looked at after this many bytes written.
+SPACE_CHECK_BYTES = 2**16
 EXIT_USAGE = 2
 
 BAG_VERSION = 9
@@ -90,8 +107,9 @@ BAG_VERSION = 9
 DISCOVERY_PERIOD_S = 0.25
 # A parameter request unanswered this long is abandoned and sent again.
 PARAMETER_REQUEST_TIMEOUT_S = 5.0
-# On stop, keep taking delivered messages until none arrived for DRAIN_IDLE_S, at most
-# DRAIN_MAX_S (publishers may still be running).
+# On stop, keep taking delivered messages until none arrived for DRAIN_IDLE_S (parameter
+# drain_idle_s), at most DRAIN_MAX_S (drain_max_s): publishers may still be running, and a
+# sample a reliable publisher has to resend comes with its next heartbeat (Fast DDS: 3 s).
 DRAIN_IDLE_S = 0.2
 DRAIN_MAX_S = 2.0
 # Depth value of rcl_interfaces/srv/ListParameters meaning "all prefixes, any depth".
@@ -414,6 +432,7 @@ class BagWriterThread(threading.Thread):
         connections = self._connections
         qsize = self._queue.qsize
         items = 0
+        since_check = SPACE_CHECK_BYTES  # look at the free space before the first write
         while (item := get()) is not None:
             items += 1
             if items % 256 == 0:
@@ -421,6 +440,10 @@ class BagWriterThread(threading.Thread):
                 self.peak_backlog = max(self.peak_backlog, qsize())
             if len(item) == 3:
                 index, timestamp, data = item
+                since_check += len(data)
+                if self.error is None and since_check >= SPACE_CHECK_BYTES:
+                    since_check = 0
+                    self._check_space()
                 if self.error is None:
                     try:
                         self._writer.write(connections[index], timestamp, data)
@@ -447,6 +470,18 @@ class BagWriterThread(threading.Thread):
         # Indexes are handed out in queue order, so the list stays aligned with them; a failed
         # topic keeps its slot (None) and its messages are counted as not written.
         self._connections.append(connection)
+
+    def _check_space(self):
+        """Stop writing while the bag can still be closed (a readable bag on a full disk)."""
+        try:
+            st = os.statvfs(self.path)
+        except OSError:
+            return
+        free = st.f_bavail * st.f_frsize
+        if free < CLOSE_RESERVE_BYTES + SPACE_CHECK_BYTES:
+            self._fail('writing a message', OSError(
+                28, f'No space left on device: {free / 2**20:.2f} MiB free, stopped writing '
+                'so that what was written can still be closed into a readable bag'))
 
     def _fail(self, what, exc):
         if self.error is None:
@@ -521,10 +556,16 @@ class Recorder(Node):
             self.declare_parameter('output', '')
             self.declare_parameter('topics', list(TRIAL_TOPICS))
             self.declare_parameter('controller_node', DEFAULT_CONTROLLER_NODE)
+            self.declare_parameter('parameter_nodes', Parameter.Type.STRING_ARRAY)
+            self.declare_parameter('drain_max_s', DRAIN_MAX_S)
+            self.declare_parameter('drain_idle_s', DRAIN_IDLE_S)
+            self.declare_parameter('executor', EXECUTORS[0])
             values = {
                 name: self.get_parameter(name).value
-                for name in ('output', 'topics', 'controller_node')
+                for name in ('output', 'topics', 'controller_node', 'drain_max_s',
+                             'drain_idle_s', 'executor')
             }
+            values['parameter_nodes'] = self._optional_list('parameter_nodes')
         except (InvalidParameterTypeException, ParameterUninitializedException) as exc:
             hint = ' (a list: -p "topics:=[joint_states, /clock]")' if 'topics' in str(exc) else ''
             raise RecorderSetupError(f'{exc}{hint}', EXIT_USAGE) from None
@@ -558,7 +599,20 @@ class Recorder(Node):
         self._unrecordable = {}
         self.failed = False
 
-        self._setup_parameter_snapshot(values['controller_node'])
+        self._drain_max_s = float(values['drain_max_s'])
+        self._drain_idle_s = float(values['drain_idle_s'])
+        if values['executor'] not in EXECUTORS:
+            raise RecorderSetupError(
+                f'parameter executor = {values["executor"]!r}: expected one of '
+                f'{", ".join(EXECUTORS)}', EXIT_USAGE)
+        #: Read by main(): which executor spins the recorder.
+        self.executor_kind = values['executor']
+        if self.executor_kind == 'events':
+            self.get_logger().warn(
+                "executor events: the middleware's lost-message reports are not armed (with "
+                'rmw_fastrtps they can deadlock this executor); a loss before reception is '
+                'not counted, so check the recording by its content')
+        self._setup_parameter_snapshot(values['controller_node'], values['parameter_nodes'])
         # Steady time: with use_sim_time a node-clock timer would stop with the simulation,
         # and topics appearing meanwhile would not be picked up.
         steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -644,6 +698,8 @@ class Recorder(Node):
                 throttle_duration_sec=1.0,
             )
 
+        if self.executor_kind == 'events':
+            return self.create_subscription(message_class, recorded.name, callback, qos, raw=True)
         events = SubscriptionEventCallbacks(message_lost=on_message_lost)
         try:
             return self.create_subscription(
@@ -673,16 +729,30 @@ class Recorder(Node):
 
     # --- controller parameters ----------------------------------------------------------
 
-    def _setup_parameter_snapshot(self, controller_node):
+    def _optional_list(self, name):
+        """A string-array parameter that may be left unset (then [])."""
+        try:
+            return [v for v in self.get_parameter(name).value if v]
+        except ParameterUninitializedException:
+            return []
+
+    def _setup_parameter_snapshot(self, controller_node, more_nodes=()):
         self._parameter_events_topic = self.resolve_topic_name('/parameter_events')
         self._snapshot_state = 'off'
         self._snapshot_topic = self.resolve_topic_name(f'~/{INITIAL_PARAMETERS_TOPIC_NAME}')
-        if not controller_node:
+        # The controller first, then parameter_nodes, one at a time: the first snapshot in
+        # the bag is the controller's, which bag_io takes as the default node.
+        namespace = self.get_namespace().rstrip('/')
+        targets = [n if n.startswith('/') else f'{namespace}/{n}'
+                   for n in [controller_node, *more_nodes] if n]
+        self._snapshot_queue = targets[1:]
+        if not targets:
             self._controller = None
             return
-        if not controller_node.startswith('/'):
-            namespace = self.get_namespace().rstrip('/')
-            controller_node = f'{namespace}/{controller_node}'
+        self._snapshot_target(targets[0])
+
+    def _snapshot_target(self, controller_node):
+        """Start the snapshot of one node (``self._controller`` is the node in progress)."""
         self._controller = controller_node
         self._list_client = self.create_client(
             ListParameters, f'{controller_node}/list_parameters'
@@ -765,6 +835,8 @@ class Recorder(Node):
             f'recorded {len(values)} parameter values of {self._controller} '
             f'on {self._snapshot_topic}'
         )
+        if self._snapshot_queue:
+            self._snapshot_target(self._snapshot_queue.pop(0))
 
     # --- shutdown -----------------------------------------------------------------------
 
@@ -792,15 +864,19 @@ class Recorder(Node):
         return sum(recorded.received for recorded in self._topics.values())
 
     def _drain(self, executor):
-        start = last_arrival = time.monotonic()
+        # Idle = consecutive spins that took nothing, not wall time since the last message:
+        # a process descheduled on a loaded machine would otherwise stop with messages
+        # waiting in its reader caches.
+        start = time.monotonic()
         count = self._received_total()
-        while True:
-            now = time.monotonic()
-            if now - last_arrival >= DRAIN_IDLE_S or now - start >= DRAIN_MAX_S:
-                return
-            executor.spin_once(timeout_sec=DRAIN_IDLE_S / 4)
+        spin_s = min(DRAIN_IDLE_S, self._drain_idle_s) / 4
+        empty, needed = 0, max(1, math.ceil(self._drain_idle_s / spin_s))
+        while empty < needed and time.monotonic() - start < self._drain_max_s:
+            executor.spin_once(timeout_sec=spin_s)
             if (new_count := self._received_total()) != count:
-                count, last_arrival = new_count, time.monotonic()
+                count, empty = new_count, 0
+            else:
+                empty += 1
 
     def _summarize(self):
         logger = self.get_logger()
@@ -832,6 +908,8 @@ class Recorder(Node):
                 'services'
             )
         lines.append(f'  peak writer backlog: {self._writer.peak_backlog} messages')
+        if self.executor_kind == 'events':
+            lines.append('  losses before reception: not reported (executor events)')
         logger.info('\n'.join(lines))
 
         total_written = sum(written)
@@ -883,7 +961,12 @@ def main(args=None):
         rclpy.try_shutdown()
         return exc.exit_code
 
-    executor = SingleThreadedExecutor()
+    if recorder.executor_kind == 'events':
+        from rclpy.experimental import EventsExecutor
+
+        executor = EventsExecutor()
+    else:
+        executor = SingleThreadedExecutor()
     executor.add_node(recorder)
     exit_code = EXIT_FAILURE
     try:

@@ -58,6 +58,9 @@ LOST_TRACKING_AMPLITUDE_SHARE = 0.5
 #: ... or its command sat on the effort limit for more than this share of the window.
 LOST_TRACKING_SATURATION_SHARE = 0.01
 
+#: Keys of a run record's meta copied into its results.json entry when present.
+RECORDED_META = ('mode', 'bag', 'namespace', 'sources', 'notes', 'timing', 'lockstep')
+
 #: Points per plotted line after decimation (min/max envelope, so chattering stays visible).
 PLOT_POINTS = 4000
 
@@ -179,6 +182,11 @@ def summarize_run(record):
     entry['wall_time_s'] = None if wall is None else float(wall)
     amplitude = meta.get('amplitude_deg')
     entry['amplitude_deg'] = None if amplitude is None else _finite_list(amplitude)
+    # Runs read from a bag (aitsm_control.bag_runs) say where they came from and how the
+    # loop kept time; plain JSON values, carried over as they are.
+    for key in RECORDED_META:
+        if meta.get(key) is not None:
+            entry[key] = meta[key]
     return entry
 
 
@@ -432,6 +440,39 @@ def paper_tables_markdown(runs, level=2, wall_time=True):
     return '\n'.join(lines) + '\n'
 
 
+def run_timing_lines(runs):
+    """Per-run timing of runs through the nodes (from their bags), as a table."""
+    rows = []
+    for run in runs:
+        timing, counters = run.get('timing'), run.get('lockstep')
+        if not timing and not counters:
+            continue
+        timing = timing or {}
+        counters = counters or {}
+
+        def num(value, digits=2):
+            return MISSING if value is None else f'{value:.{digits}f}'
+
+        rows.append([
+            run.get('name') or MISSING, str(timing.get('ticks', MISSING)),
+            num(timing.get('wall_s'), 1), num(timing.get('achieved_rate_hz'), 1),
+            num(timing.get('jitter_p50_ms'), 3), num(timing.get('jitter_p99_ms'), 3),
+            num(timing.get('jitter_max_ms'), 3), str(timing.get('late_ticks', MISSING)),
+            str(counters.get('missed_commands', MISSING)),
+            str(counters.get('stale_commands', MISSING)),
+            f'`{run["bag"]}`' if run.get('bag') else MISSING])
+    if not rows:
+        return []
+    header = ['run', 'ticks', 'loop wall (s)', 'ticks/s', 'jitter p50 (ms)', 'jitter p99 (ms)',
+              'jitter max (ms)', 'late ticks', 'missed commands', 'stale commands', 'bag']
+    return (['', '## Loop timing per run', '',
+             "From each run's controller/state: the wall time between ticks (`period`), its "
+             'deviation from 1/rate_hz (jitter), and ticks later than 0.5 ms. In lockstep, '
+             'ticks/s is the stepping rate (wall time is not simulated time there) and '
+             "missed/stale commands are the simulator's counters recorded on diagnostics.",
+             ''] + _table(header, rows))
+
+
 def render_markdown(results, figures=()):
     """The text of ``report.md``.
 
@@ -468,6 +509,11 @@ def render_markdown(results, figures=()):
                   f'{timing.get("wall_s", 0.0):.1f} s wall '
                   f'({timing.get("x_real_time", 0.0):.1f}x real time, '
                   f'{timing.get("jobs", MISSING)} jobs).']
+    lines += run_timing_lines(runs)
+    notes = [(run.get('name'), note) for run in runs for note in run.get('notes') or ()]
+    if notes:
+        lines += ['', '## Notes', '']
+        lines += [f'- {name}: {note}' for name, note in notes]
     config = results.get('config') or {}
     if config:
         lines += ['', '## Configuration', '']

@@ -24,6 +24,7 @@ STRUCTURAL_GAINS = ('joint_names', 'eta')
 
 CONTROLLER_TYPES = tuple(SPECS)
 COMMAND_FORMATS = ('joint_state', 'float64_multi_array')
+TRIGGERS = ('timer', 'state')
 
 
 @dataclass(frozen=True)
@@ -60,6 +61,10 @@ NODE_PARAMS = (
               'sensor_msgs/JointState on joint_commands (effort field); float64_multi_array = '
               'std_msgs/Float64MultiArray on ~/commands (ros2_control effort_controllers).',
               'joint_state', True, 'one of: ' + ', '.join(COMMAND_FORMATS)),
+    NodeParam('trigger', 'string', '-', 'What steps the law: timer = a timer at rate_hz '
+              'with the latest JointState; state = once per received valid JointState, '
+              'reference time from its stamp (lockstep simulation: one command per step).',
+              'timer', True, 'one of: ' + ', '.join(TRIGGERS)),
     NodeParam('reference_amplitude', 'per_joint', 'rad', 'Amplitude A of the built-in '
               'reference qd = offset + A sin(2 pi t / period) (paper Section IV-B; 30 deg '
               'assumed).', math.radians(30.0), False, 'one finite value per joint'),
@@ -237,6 +242,9 @@ def check_node_value(name, value):
     if name == 'command_format' and value not in COMMAND_FORMATS:
         raise ValueError(f'parameter {name!r} = {value!r}: expected one of '
                          f'{", ".join(COMMAND_FORMATS)}')
+    if name == 'trigger' and value not in TRIGGERS:
+        raise ValueError(f'parameter {name!r} = {value!r}: expected one of '
+                         f'{", ".join(TRIGGERS)}')
     if name == 'rate_hz' and not (isinstance(value, float) and math.isfinite(value)
                                   and value > 0.0):
         raise ValueError(f'parameter {name!r} = {value!r} is out of range: must be > 0 [Hz]')
@@ -272,4 +280,26 @@ def parameter_table_markdown(kind):
         live = 'read-only' if s.name in STRUCTURAL_GAINS else 'yes'
         rows.append(f'| `{s.name}` | {cell(s.unit)} | {cell(default)} | {cell(rng)} | {live} '
                     f'| {cell(s.description)} |')
+    return '\n'.join(rows) + '\n'
+
+
+def safety_descriptor(param):
+    """``ParameterDescriptor`` of one of :data:`aitsm_control.safety.SAFETY_PARAMS` (live)."""
+    d = ParameterDescriptor()
+    default = _fmt(param.default) + (' per joint' if param.kind == 'per_joint' else '')
+    d.description = f'{param.description} [{param.unit}]; default {default}'
+    d.additional_constraints = param.constraints
+    return d
+
+
+def safety_table_markdown():
+    """The table of the controller's safety parameters in ``docs/safety.md``."""
+    from .safety import SAFETY_PARAMS
+
+    rows = ['| parameter | unit | default | valid range | live | meaning |',
+            '| --- | --- | --- | --- | --- | --- |']
+    for p in SAFETY_PARAMS:
+        default = _fmt(p.default) + (' per joint' if p.kind == 'per_joint' else '')
+        rows.append(f'| `{p.name}` | {p.unit} | {default} | {p.constraints} | yes | '
+                    f'{p.description} |')
     return '\n'.join(rows) + '\n'

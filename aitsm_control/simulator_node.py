@@ -49,9 +49,12 @@ from rclpy.exceptions import (
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
+from aitsm_control import safety, spinning
+from aitsm_control.lockstep import LockstepDriver, StartGate, lockstep_command_qos
 from aitsm_control.plant import ArmParams, FlexibleJointArm
 from aitsm_control.qos import command_qos, overriding_options, publisher_qos
 from aitsm_control.ros_params import coerce_to_double
@@ -60,6 +63,7 @@ __all__ = [
     'PARAMETERS',
     'ParamInfo',
     'SimulatorConfigError',
+    'SimulatorDiverged',
     'SimulatorNode',
     'SimulatorStats',
     'main',
@@ -179,12 +183,49 @@ PARAMETERS: dict[str, ParamInfo] = {
     'commands_array_topic': ParamInfo(
         _P.PARAMETER_STRING, '-', 'node',
         'std_msgs/Float64MultiArray effort command topic, efforts in joint_names order'),
+    # Lockstep simulation time and the start gate (aitsm_control.lockstep, docs/trials.md).
+    'lockstep': ParamInfo(
+        _P.PARAMETER_BOOL, '-', 'node',
+        'true: publish /clock and step only when the command stamped with the current step '
+        'has arrived (deterministic simulation time); false: one step per wall timer tick'),
+    'lockstep_timeout_s': ParamInfo(
+        _P.PARAMETER_DOUBLE, 's', 'node',
+        'lockstep: wall time to wait for a step command; then the step is taken with the '
+        'held command and counted as missed; > 0'),
+    'lockstep_steps': ParamInfo(
+        _P.PARAMETER_INTEGER, '-', 'node',
+        'lockstep: stop after this many steps and go idle (0 = no limit); >= 0'),
+    # Safety (aitsm_control.safety, docs/safety.md).
+    'command_timeout': ParamInfo(
+        _P.PARAMETER_DOUBLE, 's', 'node',
+        'no valid command for this long (steady clock) after the first one: apply zero '
+        'torque, counted and logged, until commands return; 0 = off; >= 0'),
+    'start_subscribers': ParamInfo(
+        _P.PARAMETER_INTEGER, '-', 'node',
+        'hold the first tick until joint_states has this many subscriptions (lockstep: at '
+        'least 1, and a command publisher), then 0.5 s more; 0 = start at once; >= 0'),
+    'start_topic': ParamInfo(
+        _P.PARAMETER_STRING, '-', 'node',
+        'also hold the first tick until this topic has a subscription (e.g. a recorder on '
+        'controller/state); empty = no such condition'),
+    # Loop timing (aitsm_control.spinning, docs/performance.md).
+    'executor': ParamInfo(
+        _P.PARAMETER_STRING, '-', 'node',
+        'executor main() spins the node with: events = rclpy.experimental.EventsExecutor '
+        '(lower jitter and CPU), single = rclpy SingleThreadedExecutor'),
 }
 
 NODE_DEFAULTS: dict[str, Any] = {
     'hold_until_first_command': True,
     'command_topic': 'joint_commands',
     'commands_array_topic': 'controller/commands',
+    'lockstep': False,
+    'lockstep_timeout_s': 0.5,
+    'lockstep_steps': 0,
+    'start_subscribers': 0,
+    'start_topic': '',
+    'command_timeout': 0.05,
+    'executor': spinning.DEFAULT_EXECUTOR,
 }
 
 _TYPE_NAMES = {
@@ -216,6 +257,11 @@ class SimulatorStats:
     commands_applied: int = 0
     commands_dropped: int = 0
     commands_clamped: int = 0
+    command_timeouts: int = 0
+
+
+class SimulatorDiverged(RuntimeError):
+    """The integration blew up (non-finite or absurd state); the node stops."""
 
 
 def _default(key: str) -> Any:
@@ -309,6 +355,7 @@ class SimulatorNode(Node):
         except ValueError as exc:
             raise SimulatorConfigError(str(exc)) from None
         self._hold = bool(values['hold_until_first_command'])
+        self.executor_kind = _executor_value(values['executor'])  # read by main()
         self._names = list(params.joint_names)
         self._index = {n: i for i, n in enumerate(self._names)}
         self._limit = np.array(params.effort_limit)
@@ -327,6 +374,8 @@ class SimulatorNode(Node):
         self._msg.header.frame_id = ''
         self._msg.name = list(self._names)
 
+        self._read_lockstep(values)
+        self._read_command_timeout(values)
         qos_opts = overriding_options
         self._pub = self.create_publisher(
             JointState, STATE_TOPIC, publisher_qos(), qos_overriding_options=qos_opts()
@@ -338,7 +387,8 @@ class SimulatorNode(Node):
             topic = values[key]
             try:
                 self.create_subscription(
-                    mtype, topic, cb, command_qos(), qos_overriding_options=qos_opts()
+                    mtype, topic, self._command_callback(cb), self._command_qos(),
+                    qos_overriding_options=qos_opts()
                 )
             except (InvalidTopicNameException, ValueError, TypeError) as exc:
                 raise SimulatorConfigError(
@@ -353,6 +403,7 @@ class SimulatorNode(Node):
         self._last_cb = None
         self._last_late_warn = -math.inf
         self._timer = self.create_timer(self._period, self._on_timer)
+        self._setup_lockstep(values)
         self.get_logger().info(
             f'simulating {self._names} at {params.rate_hz:g} Hz, payload '
             f'{params.payload_kg:g} kg; '
@@ -438,6 +489,8 @@ class SimulatorNode(Node):
             )
         self._cmd = effort
         self.stats.commands_applied += 1
+        if self._cmd_watch is not None:
+            self._cmd_watch.feed(time.monotonic())
         if not self._released:
             self._released = True
             self.get_logger().info('first command received: releasing the arm')
@@ -493,10 +546,12 @@ class SimulatorNode(Node):
                         f'({self.stats.late_callbacks} late callbacks, '
                         f'{self.stats.missed_ticks} ticks behind the clock so far)'
                     )
+        self._tick_gap = 0.0 if self._last_cb is None else now_s - self._last_cb
         self._last_cb = now_s
 
         if self._released:
-            self._arm.step(self._cmd)
+            self._arm.step(self._command_for_tick(self._tick_gap))
+            self._check_divergence()
             q, dq, eff = self._arm.measure()
         else:
             # Held: the plant was reset at equilibrium with the holding torque g(q0) on
@@ -509,6 +564,126 @@ class SimulatorNode(Node):
         msg.velocity = dq.tolist()
         msg.effort = eff.tolist()
         self._pub.publish(msg)
+
+    # ------------------------------------------------------------------ lockstep
+    def _read_lockstep(self, values: dict[str, Any]) -> None:
+        """Check the lockstep and start-gate parameters (see aitsm_control.lockstep)."""
+        self._lockstep_on = bool(values['lockstep'])
+        timeout = values['lockstep_timeout_s']
+        if not (math.isfinite(timeout) and timeout > 0.0):
+            raise SimulatorConfigError(
+                f'lockstep_timeout_s: bad value {timeout!r}; valid range: a number > 0 [s]')
+        for key in ('lockstep_steps', 'start_subscribers'):
+            if values[key] < 0:
+                raise SimulatorConfigError(
+                    f'{key}: bad value {values[key]!r}; valid range: an integer >= 0')
+        self._lockstep = None
+        self._start_gate = None
+
+    def _command_qos(self) -> QoSProfile:
+        # Lockstep waits for every command: a best-effort subscription could lose one.
+        return lockstep_command_qos() if self._lockstep_on else command_qos()
+
+    def _command_callback(self, callback):
+        """The command callback; in lockstep, an accepted command also drives the step."""
+        if not self._lockstep_on:
+            return callback
+
+        def on_command(msg):
+            applied = self.stats.commands_applied
+            callback(msg)
+            if self.stats.commands_applied != applied and self._lockstep is not None:
+                header = getattr(msg, 'header', None)
+                self._lockstep.on_command(None if header is None else header.stamp)
+
+        return on_command
+
+    def _setup_lockstep(self, values: dict[str, Any]) -> None:
+        """Replace the wall timer by lockstep stepping, and/or hold it behind the gate."""
+        subscribers = int(values['start_subscribers'])
+        topic = values['start_topic']
+        if self._lockstep_on:
+            self._timer.cancel()
+            # Simulated time stands still until a command comes, so a wall-clock command
+            # timeout means nothing here: it would trip when the process is merely
+            # descheduled between taking a command and stepping on it, and the step would get
+            # zero torque. A command that does not come is lockstep_timeout_s's business.
+            if getattr(self, '_cmd_watch', None) is not None:
+                self._cmd_watch = None
+                self.get_logger().info('lockstep: command_timeout is off (simulated time '
+                                       'waits for commands; see lockstep_timeout_s)')
+            self._lockstep = LockstepDriver(self, self._period, values['lockstep_timeout_s'],
+                                            values['lockstep_steps'])
+            self._start_gate = StartGate(
+                self, self._pub, max(1, subscribers),
+                [values['command_topic'], values['commands_array_topic']],
+                self._lockstep.start, topic)
+        elif subscribers or topic:
+            self._timer.cancel()
+            self._start_gate = StartGate(self, self._pub, subscribers, (), self._timer.reset,
+                                         topic)
+
+    def _publish_sample(self, stamp) -> None:
+        """Publish joint_states of the current state, stamped ``stamp`` (lockstep)."""
+        q, dq, eff = self._arm.measure()
+        self.stats.ticks += 1
+        msg = self._msg
+        msg.header.stamp = stamp
+        msg.position = q.tolist()
+        msg.velocity = dq.tolist()
+        msg.effort = eff.tolist()
+        self._pub.publish(msg)
+
+    def _step_plant(self) -> None:
+        """One plant tick with the held command (lockstep); frozen while held."""
+        if self._released:
+            self._arm.step(self._command_for_tick())
+            self._check_divergence()
+
+    # ------------------------------------------------------------------ safety
+    def _read_command_timeout(self, values: dict[str, Any]) -> None:
+        timeout = values['command_timeout']
+        if not (math.isfinite(timeout) and timeout >= 0.0):
+            raise SimulatorConfigError(
+                f'command_timeout: bad value {timeout!r}; valid range: a number >= 0 [s] '
+                '(0 = off)')
+        self._cmd_watch = safety.Watchdog(timeout) if timeout > 0.0 else None
+        self._zero = np.zeros(2)
+
+    def _command_for_tick(self, gap: float = 0.0) -> np.ndarray:
+        """The held command, or zero torque once it is older than ``command_timeout``.
+
+        ``gap``: time since the previous tick [s]. After a late tick (a stalled process) a
+        command may be waiting behind the timer, so the trip waits one tick (once).
+        """
+        w = self._cmd_watch
+        if w is None:
+            return self._cmd
+        event = w.check(time.monotonic(), late=gap > LATE_FACTOR * self._period)
+        if event == 'tripped':
+            self.stats.command_timeouts += 1
+            self.get_logger().error(
+                f'no valid command for {w.detection_age * 1e3:.1f} ms (command_timeout '
+                f'{w.timeout * 1e3:g} ms, checked {w.check_gap * 1e3:.1f} ms after the last '
+                'check in time' + (', after a late tick' if w.trip_deferred else '')
+                + '): applying zero '
+                f'torque until commands return (timeout {self.stats.command_timeouts} since '
+                'start)', throttle_duration_sec=WARN_THROTTLE_S)
+        elif event == 'recovered':
+            self.get_logger().warning(
+                f'commands back after {w.last_fault_duration * 1e3:.0f} ms: applying them',
+                throttle_duration_sec=WARN_THROTTLE_S)
+        return self._zero if w.faulted else self._cmd
+
+    def _check_divergence(self) -> None:
+        arm = self._arm
+        reason = safety.divergence(np.concatenate([arm.q, arm.phi]),
+                                   np.concatenate([arm.dq, arm.dphi]))
+        if reason is not None:
+            raise SimulatorDiverged(
+                f'numerical divergence at plant tick {arm.tick} (t = {arm.t:.4f} s): '
+                f'{reason}; stopping instead of publishing it (q, dq are link angles and '
+                'rates, then motor angles and rates)')
 
     # ------------------------------------------------------------------ accessors
     @property
@@ -530,13 +705,26 @@ class SimulatorNode(Node):
             rclpy.logging.get_logger(NODE_NAME).info(
                 f'stopping after {s.ticks} ticks: {s.late_callbacks} late callbacks '
                 f'({s.missed_ticks} ticks behind), {s.commands_applied} commands applied, '
-                f'{s.commands_dropped} dropped, {s.commands_clamped} clamped'
+                f'{s.commands_dropped} dropped, {s.commands_clamped} clamped, '
+                f'{s.command_timeouts} command timeouts'
             )
+        lockstep = getattr(self, '_lockstep', None)
+        if lockstep is not None and not lockstep.finished:
+            rclpy.logging.get_logger(NODE_NAME).info(lockstep.summary())
+
+
+def _executor_value(value: str) -> str:
+    if value not in spinning.EXECUTORS:
+        raise SimulatorConfigError(
+            f'executor: bad value {value!r}; valid range: one of '
+            f'{", ".join(spinning.EXECUTORS)}')
+    return value
 
 
 def main(args: list[str] | None = None) -> int:
     """Run the simulator node until Ctrl-C; return the exit code (0 ok, 1 bad config,
-    2 bad command line or params file)."""
+    2 bad command line or params file, 3 numerical divergence)."""
+    spinning.set_timer_slack_from_env()  # before rclpy.init: the middleware threads inherit it
     try:
         rclpy.init(args=args)
     except Exception as exc:  # rclpy raises RCLError for unreadable params files
@@ -546,10 +734,13 @@ def main(args: list[str] | None = None) -> int:
     code = 0
     try:
         node = SimulatorNode()
-        rclpy.spin(node)
+        spinning.spin(node, node.executor_kind)  # parameter 'executor'
     except SimulatorConfigError as exc:
         rclpy.logging.get_logger(NODE_NAME).error(f'bad parameter: {exc}')
         code = 1
+    except SimulatorDiverged as exc:
+        rclpy.logging.get_logger(NODE_NAME).fatal(str(exc))
+        code = 3
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -41,11 +41,19 @@ FIELD_UNITS = (
     ('period', 's', 'measured tick period'),
     ('compute', 's', 'compute time of the control law'),
     ('late_ticks', '-', 'ticks later than 0.5 ms, counted since the law started'),
+    ('fault', '-', 'fault code of this tick: 0 ok, 1 joint_states timeout (zero effort), '
+     '2 non-finite torque (zero effort); see aitsm_control.safety.FAULT_NAMES'),
+    ('faults', '-', 'joint_states timeouts since the node started'),
+    ('dropped', '-', 'JointStates dropped (invalid, or stamp not increasing) since start'),
+    ('limited', '-', 'safety stage that changed the effort of this joint: 1 rate limit, '
+     '2 position limit, 3 both'),
+    ('tick', '-', 'index of this state message since the node started (gaps = lost messages)'),
 )
 FIELDS = tuple(name for name, _, _ in FIELD_UNITS)
 FIELD_INDEX = {name: i for i, name in enumerate(FIELDS)}
 #: Rows that hold one value for all joints.
-SCALAR_FIELDS = ('t', 'stamp', 'period', 'compute', 'late_ticks')
+SCALAR_FIELDS = ('t', 'stamp', 'period', 'compute', 'late_ticks', 'fault', 'faults',
+                 'dropped', 'tick')
 
 _FIELDS_PREFIX = 'fields='
 _JOINTS_PREFIX = 'joints='

@@ -2,15 +2,25 @@
 
 Usage::
 
-    trial --mode offline --out DIR [--controller aitsm|itsm] [--period 40|30|20]
-          [--scenario one|two] [--aitsm-params PATH] [--itsm-params PATH]
-          [--sim-params PATH] [--jobs N] [--no-plots]
+    trial --mode offline|lockstep|realtime --out DIR [--controller aitsm|itsm]
+          [--period 40|30|20] [--scenario one|two] [--aitsm-params PATH]
+          [--itsm-params PATH] [--sim-params PATH] [--jobs N] [--no-plots]
 
 ``--controller``, ``--period`` and ``--scenario`` may be repeated or given as comma lists;
 together they pick part of the eight-run matrix (:data:`aitsm_control.scenarios.PAPER_MATRIX`),
-by default all of it. ``--mode offline`` simulates the arm in this process (and ``--jobs``
-worker processes), no ROS involved. ``--mode lockstep`` and ``--mode realtime`` will run the
-ROS nodes; they are not implemented yet and exit with status 2.
+by default all of it.
+
+- ``--mode offline`` simulates the arm in this process (and ``--jobs`` worker processes), no
+  ROS involved.
+- ``--mode lockstep`` runs every run through the real nodes (simulator, controller,
+  recorder: three processes per run, in a ROS domain of its own) on simulation time that
+  advances command by command: deterministic, as fast as the round trips allow.
+- ``--mode realtime`` runs them on wall time at 1 kHz, as on a robot: a run lasts its two
+  periods in real time.
+
+Both node modes record one rosbag2 bag per run into ``DIR/bags/<run>`` (logs in
+``DIR/logs/<run>``) and compute every number from the bags (:mod:`aitsm_control.bag_runs`),
+so ``report DIR/bags`` gives the same tables. See ``docs/trials.md``.
 
 Writes into DIR (created if missing; the outputs of an earlier trial there are
 overwritten): ``results.json``, ``report.md`` and PNG figures. Exit status: 0 done, 1 a run
@@ -22,20 +32,23 @@ Examples
 
     trial --mode offline --out /tmp/trial                     # the whole matrix
     trial --out /tmp/t20 --period 20 --controller aitsm       # one run
+    trial --mode lockstep --out /tmp/ls --jobs 2              # the matrix through the nodes
+    trial --mode realtime --out /tmp/rt --period 20 --scenario one
     python -m aitsm_control.trial --out /tmp/trial --jobs 1   # from a source tree
 """
 
 import argparse
+import dataclasses
 import os
 import sys
 import time
 from pathlib import Path
 
 from .core import CONTROLLER_KINDS, load_params_file, trial_metrics
-from .offline import default_jobs, run_matrix
+from .offline import _check_consistent, default_jobs, run_matrix
 from .plant import load_simulator_params
 from .report import LABELS, write_report
-from .scenarios import MATRIX_PERIODS_S, SCENARIOS, select_runs
+from .scenarios import MATRIX_PERIODS_S, SCENARIOS, RunSpec, select_runs
 
 PACKAGE = 'aitsm_control'
 MODES = ('offline', 'lockstep', 'realtime')
@@ -134,8 +147,9 @@ def build_parser():
                     'on the run matrix (scenario one: T = 40, 30, 20 s; scenario two: 0.5 kg '
                     'payload, T = 40 s) and write results.json, report.md and plots.')
     parser.add_argument('--mode', choices=MODES, default='offline',
-                        help='offline: simulate without ROS (default); lockstep, realtime: '
-                             'through the ROS nodes (not implemented yet)')
+                        help='offline: simulate without ROS (default); lockstep: through the '
+                             'ROS nodes on deterministic simulation time; realtime: through '
+                             'the nodes on wall time (a run lasts two periods)')
     parser.add_argument('--out', required=True, type=Path,
                         help='output directory (created if missing; earlier outputs '
                              'overwritten)')
@@ -157,17 +171,37 @@ def build_parser():
                         help="simulated arm params file (default: the package's "
                              'config/simulator.yaml)')
     parser.add_argument('--jobs', type=int, default=None, metavar='N',
-                        help=f'worker processes (default: the CPU count, {default_jobs()} here)')
+                        help='runs at the same time (default: offline the CPU count, '
+                             f'{default_jobs()} here; realtime 1, since runs in parallel '
+                             "disturb each other's timing)")
+    parser.add_argument('--record', choices=('state', 'all'), default=None,
+                        help='lockstep, realtime: what each bag holds besides parameters and '
+                             'diagnostics: state = controller/state (everything the report '
+                             'reads), all = also joint_states and joint_commands (three times '
+                             "the recorder's work per tick). Default: state in lockstep, all "
+                             'in realtime')
     parser.add_argument('--no-plots', action='store_true', help='skip the PNG figures')
+    # Short runs for tests: replaces the period of every selected run (not a paper run).
+    parser.add_argument('--run-period', type=float, default=None, help=argparse.SUPPRESS)
     return parser
 
 
 def _summary_line(record):
     m = record.meta
     entry_rmse = _quick_rmse(record)
-    return (f'{record.name:18s} {LABELS[m["controller"]]:12s} RMSE '
+    wall = m.get('run_wall_s', m.get('wall_time_s'))
+    line = (f'{record.name:18s} {LABELS[m["controller"]]:12s} RMSE '
             f'{entry_rmse[0]:8.3f} / {entry_rmse[1]:8.3f} deg  '
-            f'({m["duration_s"]:g} s simulated in {m["wall_time_s"]:.1f} s)')
+            f'({m["duration_s"]:g} s simulated in {wall:.1f} s')
+    timing, counters = m.get('timing'), m.get('lockstep')
+    if counters:
+        line += (f'; {counters.get("steps_per_s", 0):.0f} steps/s, '
+                 f'{counters.get("missed_commands")} missed commands')
+    elif timing and m.get('mode') == 'realtime':
+        line += (f'; {timing["achieved_rate_hz"]:.1f} Hz, period p99 '
+                 f'{timing.get("period_p99_ms", float("nan")):.2f} ms, '
+                 f'{timing["late_ticks"]} late ticks')
+    return line + ')'
 
 
 def _quick_rmse(record):
@@ -204,13 +238,7 @@ def _config(paths, controller_params, arm_params, specs):
     return config
 
 
-def main(argv=None):
-    """Entry point of the ``trial`` console script; returns the exit status."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if args.mode != 'offline':
-        parser.exit(2, f'{parser.prog}: error: --mode {args.mode} is not implemented yet: it '
-                       'needs the ROS nodes (controller, simulator); use --mode offline\n')
+def _select(args, parser):
     try:
         controllers = _split_list(args.controller) or None
         scenarios = _split_list(args.scenario) or None
@@ -219,9 +247,37 @@ def main(argv=None):
         except argparse.ArgumentTypeError as exc:
             raise ValueError(f'--period: {exc}') from None
         specs = select_runs(controllers, periods, scenarios)
+        if args.run_period is not None:
+            specs = tuple(dataclasses.replace(s, period_s=args.run_period) for s in specs)
     except ValueError as exc:
         parser.error(str(exc))
-    jobs = default_jobs() if args.jobs is None else args.jobs
+    return specs
+
+
+def _node_timing(records, wall):
+    """Matrix-wide timing of a node mode, from the runs' bags."""
+    out = {}
+    steps = [r.meta.get('timing', {}).get('ticks') for r in records if r.meta.get('timing')]
+    if steps:
+        out['ticks'] = int(sum(steps))
+        out['ticks_per_s'] = sum(steps) / wall if wall > 0 else None
+    counters = [r.meta.get('lockstep') for r in records]
+    if any(c is not None for c in counters):
+        out['missed_commands'] = int(sum((c or {}).get('missed_commands', 0)
+                                         for c in counters))
+        out['stale_commands'] = int(sum((c or {}).get('stale_commands', 0) for c in counters))
+    return out
+
+
+def main(argv=None):
+    """Entry point of the ``trial`` console script; returns the exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    specs = _select(args, parser)
+    if args.jobs is None:
+        jobs = 1 if args.mode == 'realtime' else default_jobs()
+    else:
+        jobs = args.jobs
     if jobs < 1:
         parser.error(f'--jobs {jobs}: must be >= 1')
     if args.out.exists() and not args.out.is_dir():
@@ -236,33 +292,54 @@ def main(argv=None):
         paths['simulator'] = args.sim_params or find_config_file('simulator.yaml')
         controller_params = {kind: load_controller_params(paths[kind], kind) for kind in kinds}
         arm_params = load_simulator_params(paths['simulator'])
+        if args.mode != 'offline':
+            for kind in kinds:
+                _check_consistent(RunSpec(kind, 'one', 1.0), controller_params[kind],
+                                  arm_params)
     except (FileNotFoundError, ValueError) as exc:
         parser.error(str(exc))
 
     total_s = sum(s.duration_s for s in specs)
-    print(f'{len(specs)} run(s), {total_s:g} s simulated, {min(jobs, len(specs))} job(s); '
+    jobs = min(jobs, len(specs))
+    print(f'{len(specs)} run(s), {total_s:g} s simulated, {jobs} job(s), mode {args.mode}; '
           f'output in {args.out}', flush=True)
     on_done, on_progress, close = _progress(total_s)
     wall_start = time.perf_counter()
     try:
-        records = run_matrix(specs, controller_params, arm_params, jobs=jobs, on_done=on_done,
-                             on_progress=on_progress)
-    except ValueError as exc:
+        if args.mode == 'offline':
+            records = run_matrix(specs, controller_params, arm_params, jobs=jobs,
+                                 on_done=on_done, on_progress=on_progress)
+        else:
+            from .trial_nodes import STATE_RECORD_TOPICS, TRIAL_RECORD_TOPICS, run_matrix_nodes
+
+            record = args.record or ('state' if args.mode == 'lockstep' else 'all')
+            records = run_matrix_nodes(
+                specs, args.mode, paths['simulator'], {k: paths[k] for k in kinds}, args.out,
+                arm_params.control_dt, jobs=jobs, on_done=on_done, on_progress=on_progress,
+                topics=STATE_RECORD_TOPICS if record == 'state' else TRIAL_RECORD_TOPICS)
+    except (ValueError, RuntimeError) as exc:  # NodeRunError and BagRunError among them
         close()
         print(f'{parser.prog}: error: {exc}', file=sys.stderr)
         return 1
     close()
     wall = time.perf_counter() - wall_start
     timing = {'wall_s': wall, 'simulated_s': total_s, 'x_real_time': total_s / wall,
-              'jobs': min(jobs, len(specs))}
-    written = write_report(records, args.out, 'offline',
+              'jobs': jobs}
+    if args.mode != 'offline':
+        timing.update(_node_timing(records, wall))
+    written = write_report(records, args.out, args.mode,
                            _config(paths, controller_params, arm_params, specs), timing,
                            plots=not args.no_plots)
     out_paths = written['paths']
     print(f'wrote {out_paths["results"]}, {out_paths["report"]} and '
           f'{len(out_paths["plots"])} plot(s)')
+    extra = ''
+    if 'ticks_per_s' in timing:
+        extra = f', {timing["ticks_per_s"]:.0f} ticks/s'
+    if 'missed_commands' in timing:
+        extra += f', {timing["missed_commands"]} missed commands'
     print(f'matrix: {len(specs)} run(s), {total_s:g} s simulated in {wall:.1f} s wall '
-          f'({total_s / wall:.1f}x real time, {timing["jobs"]} job(s))')
+          f'({total_s / wall:.1f}x real time, {timing["jobs"]} job(s){extra})')
     return 0
 
 

@@ -10,6 +10,8 @@
     joint_names: [joint1, joint2]   # read-only
     command_format: joint_state     # read-only: joint_state = JointState on joint_commands,
                                     # float64_multi_array = controller/commands (ros2_control)
+    trigger: timer                  # read-only: timer = the law steps on a rate_hz timer,
+                                    # state = once per JointState (lockstep, docs/trials.md)
     # Built-in reference qd = offset + amplitude sin(2 pi t / period), paper Section IV-B;
     # replaced by a JointTrajectory on controller/reference until controller/reset
     reference_amplitude: [0.5235987755982988, 0.5235987755982988]  # [rad] 30 deg, assumed

@@ -14,6 +14,21 @@
     command_topic: joint_commands
     # std_msgs/Float64MultiArray effort command topic (ros2_control form) [-], node
     commands_array_topic: controller/commands
+    # executor main() spins the node with: events = rclpy EventsExecutor, single =
+    # SingleThreadedExecutor (docs/performance.md) [-], node
+    executor: events
+    # lockstep (docs/trials.md): publish /clock and step only on the command stamped with the
+    # current step, instead of a wall timer (deterministic simulation time) [-], node
+    lockstep: false
+    # lockstep: wall time to wait for a step's command before stepping with the held one,
+    # counted as missed [s], node
+    lockstep_timeout_s: 0.5
+    # lockstep: stop after this many steps and go idle, 0 = never [-], node
+    lockstep_steps: 0
+    # hold the first tick until joint_states has this many subscriptions, 0 = no wait [-], node
+    start_subscribers: 0
+    # ... and until this topic has a subscription (a recorder's), '' = no wait [-], node
+    start_topic: ''
     # --- the arm ---
     # names of the two joints in JointState messages [-], assumed
     joint_names: ['joint1', 'joint2']

@@ -247,9 +247,12 @@ class ControllerProcess:
         env['PYTHONPATH'] = os.pathsep.join([str(REPO), env.get('PYTHONPATH', '')]).rstrip(
             os.pathsep)
         env['PYTHONUNBUFFERED'] = '1'
+        # state_timeout 1 s: the fake arm is a Python timer in this busy test process and
+        # stalls for more than the default 10 ms now and then, which would trip the
+        # watchdog (zero effort, law restarted); test_faults.py tests the watchdog.
         self.cmd = [sys.executable, '-m', 'aitsm_control.controller_node', '--ros-args',
                     '--params-file', str(CONFIG / params_file), '-r', f'__ns:={namespace}',
-                    *extra_args]
+                    '-p', 'state_timeout:=1.0', *extra_args]
         self._log = open(self.log_path, 'wb')  # noqa: SIM115 - closed in stop()
         self.proc = subprocess.Popen(self.cmd, cwd=REPO, env=env, stdout=self._log,
                                      stderr=subprocess.STDOUT)

@@ -373,7 +373,9 @@ def test_float64_multi_array_command(domain, tmp_path):
 
 @pytest.mark.slow
 def test_bad_commands_are_dropped(domain, tmp_path):
-    with Sim(domain, tmp_path) as sim, Probe(domain) as probe:
+    # command_timeout off: this checks that a dropped command keeps the previous one in force
+    # for as long as it takes (test_faults.py checks the timeout).
+    with Sim(domain, tmp_path, '-p', 'command_timeout:=0.0') as sim, Probe(domain) as probe:
         probe.wait_started(sim)
         assert probe.effort_becomes([0.5, 0.25], lambda: probe.send(NAMES, [0.5, 0.25]))
         for _ in range(30):

@@ -17,9 +17,11 @@ from aitsm_control.state_layout import (
 )
 
 # The order is the published contract (issue: "The controller and the simulator as ROS 2
-# nodes"); changing it breaks recordings.
+# nodes"); changing it breaks recordings. Fields are only ever appended (issue 6 added
+# fault .. tick): decode_state follows a recording's own labels, so older bags still decode.
 CONTRACT = ('t', 'stamp', 'qd', 'dqd', 'ddqd', 'q', 'e', 'de', 's', 'theta', 'k_hat',
-            'rho3_hat', 'w_hat', 'tau_raw', 'tau', 'period', 'compute', 'late_ticks')
+            'rho3_hat', 'w_hat', 'tau_raw', 'tau', 'period', 'compute', 'late_ticks',
+            'fault', 'faults', 'dropped', 'limited', 'tick')
 
 joint_lists = st.lists(st.text(alphabet='abcdefghijklmnopqrstuvwxyz_0123456789/', min_size=1,
                                max_size=8), min_size=1, max_size=6, unique=True)

@@ -259,13 +259,13 @@ def test_bad_flags_exit_2_with_a_clear_message(tmp_path, capsys, argv, message):
 
 
 @pytest.mark.parametrize('mode', ['lockstep', 'realtime'])
-def test_ros_modes_are_refused_for_now(tmp_path, capsys, mode):
+def test_ros_modes_check_their_arguments_before_starting_anything(tmp_path, capsys, mode):
+    # The node modes run (test/test_lockstep.py); bad arguments stop them before any process.
     with pytest.raises(SystemExit) as exc:
-        main(['--mode', mode, '--out', str(tmp_path)])
+        main(['--mode', mode, '--out', str(tmp_path), '--period', '25'])
     assert exc.value.code == 2
-    err = capsys.readouterr().err
-    assert f'--mode {mode} is not implemented yet' in err
-    assert 'ROS nodes' in err
+    assert 'not in the run matrix' in capsys.readouterr().err
+    assert not (tmp_path / 'bags').exists()
 
 
 def test_out_must_be_given(capsys):

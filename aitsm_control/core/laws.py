@@ -196,6 +196,8 @@ class _TdeLaw:
         self._tau_hist = np.zeros((d, n))
         self._state = np.zeros((4, n))
         self._diag = np.zeros((len(DIAGNOSTIC_NAMES), n))
+        self._diag_view = self._diag.view()
+        self._diag_view.flags.writeable = False
         self._install(gains)
         self.reset(np.zeros(n))
 
@@ -305,6 +307,80 @@ class _TdeLaw:
         self._k += 1
         self._first = False
         return tau
+
+    def record_applied(self, tau):
+        """Tell the law the torque actually applied at the last step, if not its own.
+
+        A safety stage after the law (an effort rate limit, a position limit) may change
+        the command. TDE (14) must see the torque that was applied, so this overwrites the
+        history entry the last :meth:`step` stored (its clipped output) with ``tau``,
+        clipped to ``effort_limit``. Call it after :meth:`step` and before the next one.
+
+        Parameters
+        ----------
+        tau : (n,) array_like [N m]
+            Finite.
+        """
+        tau = self._vector(tau, 'tau')
+        if not np.all(np.isfinite(tau)):
+            raise ValueError(f'record_applied needs finite values, got {tau.tolist()!r}')
+        limit = self._gains.effort_limit
+        self._tau_hist[(self._k - 1) % self.d] = np.clip(tau, -limit, limit)
+
+    def bridge_gap(self, missed, q_next, tau_held=None):
+        """Keep the history on the nominal sample grid across samples the law did not see.
+
+        The law runs at the nominal period ``dt`` only: its differences divide by ``dt``
+        and TDE (14) reads the sample and the torque ``d`` ticks back. When the driver
+        published ``missed`` samples between the last step and the next one (a late tick
+        takes only the newest sample), call this before ``step(q_next)``: it inserts the
+        missed ticks into the history, with positions interpolated linearly between the
+        last stepped sample and ``q_next`` and the torque ``tau_held`` (what the driver
+        applied over the gap: the last command, which it holds). The next step then reads
+        ``q[k-1]``, ``q[k-d]``, ``q[k-2d]`` and ``tau[k-d]`` at their true times, so the
+        velocity is the mean velocity over the gap and the TDE acceleration carries no
+        spike of ``(missed * dt * dq) / (d * dt)^2``. The integral and the adaptive
+        variable are not advanced over the missed ticks (an error of ``missed * dt * g``
+        in the integral). See ``docs/performance.md``, "Late and missed ticks".
+
+        Parameters
+        ----------
+        missed : int
+            Samples missed; nothing happens for ``missed <= 0`` or before the first step
+            after a reset.
+        q_next : (n,) array_like [rad]
+            The sample the next step will get.
+        tau_held : (n,) array_like [N m], optional
+            Torque applied over the gap, clipped to ``effort_limit``; default the torque the
+            history holds for the last step.
+        """
+        m = int(missed)
+        if m <= 0 or self._first:
+            return
+        q_next = self._vector(q_next, 'q_next')
+        d, k = self.d, self._k
+        n2 = 2 * d
+        q_prev = self._q_hist[(k - 1) % n2].copy()
+        if tau_held is None:
+            tau = self._tau_hist[(k - 1) % d].copy()
+        else:
+            limit = self._gains.effort_limit
+            tau = np.clip(self._vector(tau_held, 'tau_held'), -limit, limit)
+        # Missed ticks are k .. k+m-1 and q_next is tick k+m; the history keeps 2d samples
+        # and d torques, so only the last ones of a long gap are written.
+        for r in range(max(0, m - n2), m):
+            self._q_hist[(k + r) % n2] = q_prev + ((r + 1) / (m + 1)) * (q_next - q_prev)
+        for r in range(max(0, m - d), m):
+            self._tau_hist[(k + r) % d] = tau
+        self._k = k + m
+
+    def diagnostic_array(self):
+        """The live diagnostics array, ``(len(DIAGNOSTIC_NAMES), n)``, rows in that order.
+
+        Read-only and updated in place by every step: no copies, for a tick that copies
+        rows into its own message. :meth:`diagnostics` gives independent copies by name.
+        """
+        return self._diag_view
 
     def diagnostics(self):
         """Values after the last step (zeros before the first).

@@ -1,6 +1,25 @@
 """The paper's sinusoidal reference trajectory (Section IV-B, DESIGN section 4)."""
 
+import math
+
 import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def _sample_scalar(t, offset, amplitude, omega):
+    # One time: a (3, n) array of qd, dqd, ddqd, without numpy's per-call overhead (the
+    # controller samples once per tick; the numpy form costs some 4 us on 2 joints).
+    n = offset.shape[0]
+    out = np.empty((3, n))
+    for j in range(n):
+        w = omega[j]
+        s = math.sin(t * w)
+        a = amplitude[j]
+        out[0, j] = offset[j] + a * s
+        out[1, j] = a * w * math.cos(t * w)
+        out[2, j] = -a * w * w * s
+    return out
 
 
 class SinusoidReference:
@@ -33,6 +52,7 @@ class SinusoidReference:
         if np.any(self.period <= 0.0):
             raise ValueError(f'reference period = {self.period.tolist()!r}: must be > 0 [s]')
         self._omega = 2.0 * np.pi / self.period
+        self.sample(0.0)  # compile (or load from numba's cache) the scalar form now
 
     def sample(self, t):
         """Reference at time ``t``.
@@ -45,6 +65,9 @@ class SinusoidReference:
         -------
         qd, dqd, ddqd : (n,) or (m, n) ndarray [rad, rad/s, rad/s^2]
         """
+        if isinstance(t, float):
+            out = _sample_scalar(t, self.offset, self.amplitude, self._omega)
+            return out[0], out[1], out[2]
         t = np.asarray(t, dtype=float)
         phase = np.multiply.outer(t, self._omega)
         sin, cos = np.sin(phase), np.cos(phase)

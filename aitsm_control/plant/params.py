@@ -21,7 +21,8 @@ __all__ = ['ArmParams', 'load_simulator_params', 'IGNORED_KEYS']
 #: Keys accepted in a parameter mapping but not used by the plant: ROS's own, and the
 #: simulator node's settings, which live in the same params file.
 IGNORED_KEYS = frozenset({'use_sim_time', 'hold_until_first_command', 'command_topic',
-                          'commands_array_topic'})
+                          'commands_array_topic', 'lockstep', 'lockstep_timeout_s',
+                          'lockstep_steps', 'start_subscribers', 'start_topic', 'executor'})
 
 # Validation rules: key -> (kind, rule). kind: 'pair' (2 floats), 'float', 'int', 'names'.
 # rule: one of 'pos' (> 0), 'nonneg' (>= 0), 'any' (finite).

@@ -1,0 +1,384 @@
+"""Safety rules of the controller and the simulator, ROS-free.
+
+What a node between a driver and a 40 N m motor needs besides its control law:
+
+- :class:`Watchdog`: a timeout on an input stream (the controller's ``joint_states``, the
+  simulator's commands) as a small state machine ``waiting -> ok -> faulted -> ok``;
+- :class:`StampOrder`: stamps must strictly increase, so a stale or replayed message never
+  reaches the law;
+- :func:`limit_rate`: an effort rate limit per joint [N m/s], as a per-tick step bound;
+- :func:`position_limited`: joint position limits in the ros2_control ``joint_limits``
+  manner (``compute_effort_limits``): at or beyond the lower limit and not moving back,
+  negative effort is refused (clamped to 0); at or beyond the upper limit, positive effort;
+- :func:`safe_command`: the last check before the motor, finite and within
+  ``+-effort_limit``;
+- :func:`check_safety_values`: validation of the controller's safety parameters, with a
+  message that names the parameter, the value and the rule, as the core's gains do;
+- :func:`divergence`: the simulator's test for a numerically diverged plant.
+
+Every function takes and returns plain numbers or numpy arrays; times are seconds on
+whatever clock the caller feeds in (the caller decides which, see ``docs/safety.md``).
+
+>>> w = Watchdog(0.01)
+>>> w.feed(0.0)
+>>> w.check(0.005), w.check(0.0101)
+(None, 'tripped')
+>>> w.faulted
+True
+"""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = [
+    'FAULT_NAMES',
+    'FAULT_NONE',
+    'FAULT_NONFINITE',
+    'FAULT_STATE_TIMEOUT',
+    'SAFETY_PARAMS',
+    'DIVERGED_POSITION',
+    'DIVERGED_VELOCITY',
+    'SafetyParam',
+    'SafetyValues',
+    'StampOrder',
+    'Watchdog',
+    'check_safety_values',
+    'divergence',
+    'limit_rate',
+    'position_limited',
+    'safe_command',
+]
+
+#: Fault codes of the controller's ``fault`` state row.
+FAULT_NONE = 0
+FAULT_STATE_TIMEOUT = 1
+FAULT_NONFINITE = 2
+FAULT_NAMES = {
+    FAULT_NONE: 'ok',
+    FAULT_STATE_TIMEOUT: 'joint_states timeout: commanding zero effort',
+    FAULT_NONFINITE: 'non-finite torque from the law: commanded zero this tick',
+}
+
+#: A simulated state beyond these is taken as numerical divergence [rad], [rad/s].
+DIVERGED_POSITION = 1e3
+DIVERGED_VELOCITY = 1e4
+
+TRIPPED = 'tripped'
+RECOVERED = 'recovered'
+
+
+class Watchdog:
+    """Timeout on a stream of valid messages.
+
+    States: ``waiting`` (nothing received yet: the stream has not started, nothing to
+    watch), ``ok``, ``faulted``. :meth:`feed` is called for every valid message,
+    :meth:`check` once per tick; both take the current time on the caller's clock.
+
+    - ``ok -> faulted`` at the first check that finds the newest message older than
+      ``timeout``; :meth:`check` returns ``'tripped'`` once. With ``late=True`` (the
+      caller's own tick was late, so a message may be waiting unprocessed in its queue) the
+      trip is deferred by one check, once.
+    - ``faulted -> ok`` once messages have arrived again, without a gap longer than
+      ``timeout``, for at least ``recovery_time``; :meth:`check` returns ``'recovered'``
+      once. A single stray message does not end a fault unless ``recovery_time`` is 0.
+
+    Parameters
+    ----------
+    timeout : float [s]
+        > 0.
+    recovery_time : float [s], optional
+        >= 0; default 0 (the first new message ends the fault).
+    """
+
+    def __init__(self, timeout, recovery_time=0.0):
+        self.timeout = timeout
+        self.recovery_time = recovery_time
+        self.state = 'waiting'
+        self.trips = 0
+        self.last_rx = None
+        self.tripped_at = None
+        self.detection_age = None   # age of the newest message when the last trip fired [s]
+        self.last_fault_duration = None
+        self.trip_deferred = False  # the last trip came one check late (a late tick)
+        self.check_gap = None       # at the last trip: time since the last check in time [s]
+        self._deferred = False
+        self._last_ok = None        # the last check that found the newest message in time
+        self._back_since = None     # first message after the trip, if the stream is back
+
+    @property
+    def faulted(self):
+        """bool: in the faulted state."""
+        return self.state == 'faulted'
+
+    def feed(self, now):
+        """A valid message arrived at ``now``."""
+        if self.state == 'waiting':
+            self.state = 'ok'
+        elif self.state == 'faulted':
+            if self._back_since is None or now - self.last_rx > self.timeout:
+                self._back_since = now
+        self.last_rx = now
+
+    def age(self, now):
+        """Age of the newest message [s], ``None`` before the first."""
+        return None if self.last_rx is None else now - self.last_rx
+
+    def check(self, now, late=False):
+        """Advance the state machine at ``now``.
+
+        Returns
+        -------
+        {None, 'tripped', 'recovered'}
+            A transition, or ``None``.
+        """
+        if self.state == 'ok':
+            age = now - self.last_rx
+            if age <= self.timeout:
+                self._deferred = False
+                self._last_ok = now
+                return None
+            if late and not self._deferred:
+                self._deferred = True
+                return None
+            self.trip_deferred, self._deferred = self._deferred, False
+            # age <= timeout + check_gap: the trip comes at the first check after the
+            # deadline (the second after a late one).
+            self.check_gap = now - (self.last_rx if self._last_ok is None
+                                    else max(self._last_ok, self.last_rx))
+            self.state = 'faulted'
+            self.trips += 1
+            self.tripped_at = now
+            self.detection_age = age
+            self._back_since = None
+            return TRIPPED
+        if self.state == 'faulted' and self._back_since is not None:
+            if now - self.last_rx > self.timeout:
+                self._back_since = None     # the stream stopped again
+            elif self.last_rx - self._back_since >= self.recovery_time:
+                self.state = 'ok'
+                self.last_fault_duration = now - self.tripped_at
+                self._back_since = None
+                return RECOVERED
+        return None
+
+
+class StampOrder:
+    """Stamps of a stream must strictly increase.
+
+    :meth:`forget` drops the memory of the last stamp (after a timeout: a restarted driver
+    whose clock starts over, such as a simulation clock, is then accepted).
+    """
+
+    def __init__(self):
+        self.last = None
+
+    def accept(self, stamp_ns):
+        """Whether ``stamp_ns`` is later than the last accepted stamp; if so, remember it."""
+        if self.last is not None and stamp_ns <= self.last:
+            return False
+        self.last = stamp_ns
+        return True
+
+    def forget(self):
+        self.last = None
+
+
+def limit_rate(tau, previous, max_step):
+    """Bound the change of effort per tick.
+
+    Parameters
+    ----------
+    tau, previous : (n,) ndarray [N m]
+        Proposed effort and the effort applied at the previous tick.
+    max_step : (n,) ndarray [N m]
+        ``effort_rate_limit * dt`` per joint; ``inf`` where the limit is off.
+
+    Returns
+    -------
+    tau : (n,) ndarray
+        ``clip(tau, previous - max_step, previous + max_step)``.
+    limited : (n,) bool ndarray
+        Joints whose effort was changed.
+    """
+    out = np.clip(tau, previous - max_step, previous + max_step)
+    return out, out != tau
+
+
+def position_limited(tau, q, dq, lower, upper):
+    """The ros2_control ``joint_limits`` effort rule at position limits.
+
+    At or beyond ``lower`` with ``dq <= 0``, negative effort (pushing further out) is
+    clamped to 0; at or beyond ``upper`` with ``dq >= 0``, positive effort is clamped to 0.
+    Effort back towards the range is always allowed, and so is any effort while the joint is
+    already moving back in.
+
+    Parameters
+    ----------
+    tau, q, dq, lower, upper : (n,) ndarray
+        Effort [N m], position [rad], velocity [rad/s] (0 if unknown), limits [rad] (``-inf``
+        / ``inf`` for none).
+
+    Returns
+    -------
+    tau : (n,) ndarray
+    limited : (n,) bool ndarray
+        Joints whose effort was changed.
+    """
+    low = (q <= lower) & (dq <= 0.0) & (tau < 0.0)
+    high = (q >= upper) & (dq >= 0.0) & (tau > 0.0)
+    limited = low | high
+    if not limited.any():
+        return tau, limited
+    return np.where(limited, 0.0, tau), limited
+
+
+def safe_command(tau, limit):
+    """Finite and within ``+-limit``: the last line before the motor.
+
+    Returns
+    -------
+    tau : (n,) ndarray
+        Zero if any entry was not finite, else clipped.
+    nonfinite : bool
+    """
+    tau = np.asarray(tau, dtype=float)
+    if not np.all(np.isfinite(tau)):
+        return np.zeros_like(tau), True
+    return np.clip(tau, -limit, limit), False
+
+
+@dataclass(frozen=True)
+class SafetyParam:
+    """A safety parameter of the controller node (descriptor and docs row)."""
+
+    name: str
+    kind: str          # 'scalar' or 'per_joint'
+    unit: str
+    default: float     # the value (of every joint, for 'per_joint')
+    description: str
+    constraints: str
+
+    def default_value(self, n_joints):
+        if self.kind == 'per_joint':
+            return [float(self.default)] * n_joints
+        return float(self.default)
+
+
+SAFETY_PARAMS = (
+    SafetyParam('state_timeout', 'scalar', 's', 0.01,
+                'No valid joint_states for this long: zero effort every tick, fault '
+                'reported, law restarted on recovery (steady clock; simulation time with '
+                'use_sim_time).', 'finite, >= 2/rate_hz'),
+    SafetyParam('effort_rate_limit', 'per_joint', 'N m/s', 0.0,
+                'Largest change of the commanded effort per second, applied after the law; '
+                '0 = off. Zero commands of a fault are not ramped.', 'finite, >= 0 per joint'),
+    SafetyParam('position_limits_lower', 'per_joint', 'rad', -math.inf,
+                'Lower joint limit: at or below it (and not moving back), negative effort is '
+                'set to 0 (ros2_control joint_limits rule); -inf = none.',
+                'not NaN, < upper per joint'),
+    SafetyParam('position_limits_upper', 'per_joint', 'rad', math.inf,
+                'Upper joint limit: at or above it (and not moving back), positive effort is '
+                'set to 0; inf = none.', 'not NaN, > lower per joint'),
+)
+SAFETY_PARAM_NAMES = tuple(p.name for p in SAFETY_PARAMS)
+
+
+@dataclass(frozen=True)
+class SafetyValues:
+    """Validated safety parameters (see :func:`check_safety_values`)."""
+
+    state_timeout: float
+    effort_rate_limit: np.ndarray
+    position_lower: np.ndarray
+    position_upper: np.ndarray
+
+    def max_step(self, dt):
+        """Per-tick effort step bound, ``inf`` where the rate limit is off."""
+        r = self.effort_rate_limit
+        return np.where(r > 0.0, r * dt, np.inf)
+
+
+def _is_number(v):
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _per_joint(name, value, n, unit):
+    if (isinstance(value, (str, bytes)) or not hasattr(value, '__len__')
+            or not all(_is_number(v) for v in value)):
+        raise ValueError(f'parameter {name!r} = {value!r}: expected a list of {n} numbers '
+                         f'[{unit}]')
+    if len(value) != n:
+        raise ValueError(f'parameter {name!r} = {list(value)!r} has {len(value)} values, '
+                         f'expected {n} (one per joint)')
+    return np.array([float(v) for v in value])
+
+
+def check_safety_values(values, n_joints, dt):
+    """Validate the safety parameters as a whole.
+
+    Parameters
+    ----------
+    values : mapping
+        Holds every name of :data:`SAFETY_PARAMS` (plain Python values).
+    n_joints : int
+    dt : float [s]
+        Nominal control period.
+
+    Returns
+    -------
+    SafetyValues
+
+    Raises
+    ------
+    ValueError
+        Naming the parameter, its value and the rule.
+    """
+    timeout = values['state_timeout']
+    if not _is_number(timeout):
+        raise ValueError(f"parameter 'state_timeout' = {timeout!r}: expected a number [s]")
+    timeout = float(timeout)
+    if not math.isfinite(timeout) or timeout < 2.0 * dt:
+        raise ValueError(f"parameter 'state_timeout' = {timeout!r} is out of range: must be "
+                         f'finite and >= 2 control periods ({2.0 * dt:g} s) [s]')
+    rate = _per_joint('effort_rate_limit', values['effort_rate_limit'], n_joints, 'N m/s')
+    if not np.all(np.isfinite(rate)) or np.any(rate < 0.0):
+        raise ValueError(f"parameter 'effort_rate_limit' = {rate.tolist()!r} is out of range: "
+                         'each value must be finite and >= 0 (0 = off) [N m/s]')
+    lower = _per_joint('position_limits_lower', values['position_limits_lower'], n_joints,
+                       'rad')
+    upper = _per_joint('position_limits_upper', values['position_limits_upper'], n_joints,
+                       'rad')
+    for name, arr in (('position_limits_lower', lower), ('position_limits_upper', upper)):
+        if np.any(np.isnan(arr)):
+            raise ValueError(f'parameter {name!r} = {arr.tolist()!r} is out of range: NaN is '
+                             'not a limit (use -inf / inf for none) [rad]')
+    if not np.all(lower < upper):
+        raise ValueError(f"parameter 'position_limits_lower' = {lower.tolist()!r} is out of "
+                         'range: must satisfy position_limits_lower < position_limits_upper '
+                         f'per joint (position_limits_upper = {upper.tolist()!r}) [rad]')
+    return SafetyValues(timeout, rate, lower, upper)
+
+
+def divergence(q, dq, position_bound=DIVERGED_POSITION, velocity_bound=DIVERGED_VELOCITY):
+    """Why a simulated state has diverged, or ``None`` if it is sane.
+
+    Parameters
+    ----------
+    q, dq : array_like
+        Positions [rad] and velocities [rad/s] (any state vector may be passed as ``q``).
+
+    Returns
+    -------
+    str or None
+    """
+    q = np.asarray(q, dtype=float)
+    dq = np.asarray(dq, dtype=float)
+    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
+        return f'non-finite state: q = {q.tolist()!r}, dq = {dq.tolist()!r}'
+    if np.any(np.abs(q) > position_bound):
+        return f'|q| > {position_bound:g} rad: q = {q.tolist()!r}'
+    if np.any(np.abs(dq) > velocity_bound):
+        return f'|dq| > {velocity_bound:g} rad/s: dq = {dq.tolist()!r}'
+    return None

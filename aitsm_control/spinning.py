@@ -1,0 +1,176 @@
+"""How the package's nodes spin: the executor choice and a clean stop on SIGINT / SIGTERM.
+
+Both nodes take a read-only parameter ``executor``:
+
+- ``events`` (default): ``rclpy.experimental.EventsExecutor``, the C++ events executor of
+  rclpy 7 (Jazzy). Timers and subscriptions are dispatched from C++, without the
+  Python wait-set rebuild the SingleThreadedExecutor does on every wake-up: at 1 kHz
+  that is most of a node's CPU and the largest part of its timer jitter (numbers in
+  ``docs/performance.md``).
+- ``single``: ``rclpy.executors.SingleThreadedExecutor``, rclpy's default.
+
+Both run every callback on the thread that spins, one at a time, so the nodes need no
+locks either way. :func:`spin_with_deadlines` (the controller's ``timer: loop``) calls the
+tick from that same thread, between callbacks.
+
+What to know about the EventsExecutor in rclpy 7.1.6 (measured here, see
+``docs/performance.md``): its ``spin()`` never returns to Python, so a Python signal
+handler never runs (Ctrl-C hangs): :func:`spin` therefore calls ``spin_once`` in a loop;
+it raises ``SystemError`` for a subscription callback that takes a ``MessageInfo``
+argument (the nodes' callbacks do not); and rmw_fastrtps before ros2/rmw_fastrtps#890
+can deadlock it when a subscription has a QoS *event* callback armed (e.g.
+``message_lost``) while samples are lost. The nodes arm no such callback, only rclpy's
+default incompatible-QoS / incompatible-type handlers, whose events fire at discovery.
+"""
+
+import ctypes
+import math
+import os
+import signal
+import sys
+import time
+
+from rclpy.executors import SingleThreadedExecutor
+
+#: Values of the ``executor`` parameter; the first is the default.
+EXECUTORS = ('events', 'single')
+DEFAULT_EXECUTOR = EXECUTORS[0]
+#: Longest wait in one ``spin_once`` [s]: bounds how long a stop request waits.
+SPIN_TIMEOUT_S = 0.1
+
+__all__ = ['DEFAULT_EXECUTOR', 'EXECUTORS', 'StopRequest', 'make_executor',
+           'set_timer_slack', 'set_timer_slack_from_env', 'spin', 'spin_with_deadlines']
+
+
+def make_executor(kind, context=None):
+    """A new executor of ``kind`` (one of :data:`EXECUTORS`) on ``context``."""
+    if kind == 'events':
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor(context=context)
+    if kind == 'single':
+        return SingleThreadedExecutor(context=context)
+    raise ValueError(f'executor {kind!r}: must be one of {", ".join(EXECUTORS)}')
+
+
+class StopRequest:
+    """Turns SIGINT and SIGTERM into a flag that :func:`spin` checks.
+
+    The first signal only sets the flag: no exception is raised inside a callback (half
+    a tick), and the loop ends within :data:`SPIN_TIMEOUT_S`. A second one raises
+    ``KeyboardInterrupt``, for a node stuck outside the loop. Install it after
+    ``rclpy.init(..., signal_handler_options=SignalHandlerOptions.NO)`` so that rclpy
+    does not shut the context down first.
+    """
+
+    def __init__(self, signals=(signal.SIGINT, signal.SIGTERM)):
+        self.requested = False
+        self.signum = None
+        for signum in signals:
+            signal.signal(signum, self._handle)
+
+    def _handle(self, signum, frame):
+        del frame
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+        self.signum = signum
+
+
+def spin(node, kind, stop=None, tick=None):
+    """Spin ``node`` on a new executor of ``kind`` until ``stop`` is requested or the
+    context shuts down.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+    kind : str
+        One of :data:`EXECUTORS`.
+    stop : StopRequest, optional
+        Without one, only a context shutdown (rclpy's own signal handler) ends the loop.
+    tick : (callable, float) or (callable, float, float), optional
+        ``(callback, period[, spin])``: call ``callback()`` at absolute deadlines
+        ``t0 + i*period`` of ``time.perf_counter`` from this same thread, between the
+        executor's callbacks, busy-polling the last ``spin`` seconds before each (see
+        :func:`spin_with_deadlines`), instead of an rclpy timer.
+    """
+    executor = make_executor(kind, node.context)
+    executor.add_node(node)
+    context = node.context
+    try:
+        if tick is not None:
+            spin_with_deadlines(executor, context, stop, *tick)
+        while context.ok() and not (stop is not None and stop.requested):
+            executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
+    finally:
+        try:
+            executor.remove_node(node)
+        except Exception:  # noqa: BLE001 - the context may be gone already
+            pass
+        executor.shutdown(timeout_sec=1.0)
+
+
+def spin_with_deadlines(executor, context, stop, callback, period, spin=0.0,
+                        clock=time.perf_counter):
+    """Run ``callback`` at absolute deadlines and the executor's work in between.
+
+    One thread: while the next deadline is ahead, ``executor.spin_once`` waits for work
+    with a timeout that ends ``spin`` seconds before the deadline; from then on it only
+    polls the executor (``spin_once(0)``) in a busy loop, so that the CPU does not go idle
+    right before the tick (a tick that starts on a CPU just woken from idle runs with cold
+    caches, about twice as slow here); at the deadline ``callback()`` runs. The
+    deadlines are ``t0 + i*period`` (no drift: a late call does not move the next one).
+    A deadline that has passed runs at once; deadlines more than a period in the past are
+    skipped rather than run back to back. The period the callback measures itself stays honest:
+    this only decides when it is called.
+    """
+    next_t = clock() + period
+    while context.ok() and not (stop is not None and stop.requested):
+        remaining = next_t - clock()
+        if remaining > spin:
+            executor.spin_once(timeout_sec=min(remaining - spin, SPIN_TIMEOUT_S))
+            continue
+        if remaining > 0.0:
+            executor.spin_once(timeout_sec=0.0)
+            continue
+        callback()
+        next_t += period
+        behind = clock() - next_t
+        if behind > period:  # deadlines more than a period old are skipped, not run
+            next_t += math.floor(behind / period) * period
+
+
+def set_timer_slack(nanoseconds=1):
+    """Ask Linux to wake this thread's (and its future threads') timed waits within
+    ``nanoseconds`` instead of the default 50 us; returns whether it took effect.
+
+    Call before ``rclpy.init`` so that the middleware's and the executor's threads inherit
+    it. A no-op (False) off Linux.
+    """
+    if not sys.platform.startswith('linux'):
+        return False
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        PR_SET_TIMERSLACK = 29
+        return libc.prctl(PR_SET_TIMERSLACK, ctypes.c_ulong(int(nanoseconds)), 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+#: Environment variable read by :func:`set_timer_slack_from_env` [ns].
+TIMER_SLACK_ENV = 'AITSM_TIMER_SLACK_NS'
+
+
+def set_timer_slack_from_env():
+    """:func:`set_timer_slack` with ``$AITSM_TIMER_SLACK_NS`` if it is set (a positive
+    number of ns; 0 restores the kernel's default, 50 us). Unset: nothing is changed (the
+    measured effect was not consistent, docs/performance.md). Returns the value applied,
+    or None."""
+    raw = os.environ.get(TIMER_SLACK_ENV, '').strip()
+    try:
+        ns = int(raw)
+    except ValueError:
+        return None
+    if ns < 0:
+        return None
+    return ns if set_timer_slack(ns) else None

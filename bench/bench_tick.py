@@ -1,0 +1,214 @@
+"""Cost of one controller tick in-process, whole and by part (no executor, no other node).
+
+Usage::
+
+    python bench/bench_tick.py [--ticks N] [--kind aitsm] [--paced] [--readers]
+        [--json]
+
+Builds a ``ControllerNode`` in this process (its own ROS_DOMAIN_ID and namespace), gives it
+one JointState through its subscription callback, then calls ``_on_timer`` directly
+``--ticks`` times (default 20000) after a warm-up, feeding a fresh sample before each
+tick, and prints median and p99 [us] of the whole tick and of its parts, each timed on its
+own in a loop of the same length:
+
+- ``law.step`` (the numba law), ``law.diagnostics()`` (the dict of copies the old tick
+  built), the reference sample, ``clock.now()``;
+- the command: message fill and ``publish``; the state message: fill and ``publish``;
+- the JointState callback (``_on_joint_state``) for comparison.
+
+By default nothing is subscribed to the node's topics, so ``publish`` costs serialization
+and the middleware's write, not delivery; ``--readers`` starts another process that
+subscribes to ``joint_commands`` and ``controller/state`` (as the simulator and a recorder
+do). ``--paced`` calls the ticks 1 ms apart (sleeping in between, as the real loop does)
+instead of back to back: the caches are then cold at every tick. Numbers vary on a shared
+machine; nothing here asserts.
+"""
+
+import argparse
+import json
+import os
+import random
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+
+import rclpy  # noqa: E402
+from builtin_interfaces.msg import Time  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+
+from aitsm_control.controller_node import ControllerNode  # noqa: E402
+
+WARM_UP = 2000
+
+
+def _stats(us):
+    us = np.asarray(us)
+    return {'p50_us': float(np.median(us)), 'p99_us': float(np.percentile(us, 99))}
+
+
+PACE_S = None  # seconds between timed calls (None: back to back); set by --paced
+PACE_SPIN = False  # wait by spinning on the clock instead of sleeping (--spin)
+
+
+def _time_loop(fn, n):
+    clock = time.perf_counter_ns
+    out = np.empty(n)
+    pace = PACE_S
+    next_t = time.perf_counter()
+    for i in range(n):
+        if pace is not None:
+            next_t += pace
+            if PACE_SPIN:
+                while time.perf_counter() < next_t:
+                    pass
+            else:
+                delay = next_t - time.perf_counter()
+                if delay > 0:
+                    time.sleep(delay)
+        t0 = clock()
+        fn()
+        out[i] = clock() - t0
+    return out * 1e-3
+
+
+READER = r"""
+import sys, time, rclpy
+from rclpy.experimental import EventsExecutor
+from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+rclpy.init()
+node = rclpy.create_node('reader', namespace=sys.argv[1])
+be = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST,
+                depth=1)
+rel = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                 depth=1000)
+node.create_subscription(JointState, 'joint_commands', lambda m: None, be, raw=True)
+node.create_subscription(Float64MultiArray, 'controller/state', lambda m: None, rel, raw=True)
+ex = EventsExecutor()
+ex.add_node(node)
+try:
+    while True:
+        ex.spin_once(timeout_sec=0.1)
+except Exception:
+    pass
+"""
+
+
+def _feeder(node):
+    msg = JointState()
+    msg.name = ['joint1', 'joint2']
+    msg.position = [0.087, -0.087]
+    msg.velocity = [0.0, 0.0]
+    msg.effort = [10.0, 2.0]
+    state = {'ns': time.time_ns()}
+
+    def feed():
+        state['ns'] += 1_000_000
+        msg.header.stamp = Time(sec=state['ns'] // 1_000_000_000,
+                                nanosec=state['ns'] % 1_000_000_000)
+        node._on_joint_state(msg)
+    return feed
+
+
+def run(kind, n, readers=False):
+    import subprocess
+
+    domain = random.SystemRandom().randint(1, 101)
+    os.environ['ROS_DOMAIN_ID'] = str(domain)
+    rclpy.init(args=['--ros-args', '--params-file', str(REPO / 'config' / f'{kind}.yaml')],
+               domain_id=domain)
+    namespace = f'/bench{random.SystemRandom().getrandbits(32):08x}'
+    node = ControllerNode(namespace=namespace)
+    reader = None
+    if readers:
+        reader = subprocess.Popen([sys.executable, '-c', READER, namespace],
+                                  env=dict(os.environ, ROS_DOMAIN_ID=str(domain)))
+        deadline = time.monotonic() + 30
+        while (node._state_pub.get_subscription_count() < 1
+               or node._cmd_pub.get_subscription_count() < 1) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        time.sleep(1.0)
+    try:
+        feed = _feeder(node)
+        results = {}
+
+        def tick():
+            feed()
+            node._on_timer()
+        for _ in range(WARM_UP):
+            tick()
+        feed_us = _time_loop(feed, n)
+        results['joint_state_callback'] = _stats(feed_us)
+        whole = _time_loop(tick, n) - np.median(feed_us)
+        results['whole_tick'] = _stats(whole)
+
+        law = node._law
+        q = np.array([0.087, -0.087])
+        z = np.zeros(2)
+        results['law.step'] = _stats(_time_loop(lambda: law.step(q, z, z, z), n))
+        results['law.diagnostics()'] = _stats(_time_loop(law.diagnostics, n))
+        sinusoid = node._sinusoid
+        results['reference sample'] = _stats(_time_loop(lambda: sinusoid.sample(1.234), n))
+        clock = node.get_clock()
+        results['clock.now()'] = _stats(_time_loop(clock.now, n))
+        tau = np.array([1.0, 2.0])
+        stamp = Time(sec=1, nanosec=2)
+        results['command fill+publish'] = _stats(
+            _time_loop(lambda: node._publish_command(tau, stamp), n))
+        pub, msg = node._state_pub, node._state_msg
+        results['state publish'] = _stats(_time_loop(lambda: pub.publish(msg), n))
+        if hasattr(law, 'diagnostic_array'):  # the rows the state message copies, in place
+            from aitsm_control.controller_node import _LAW_DIAG_ROWS, _STATE_DIAG_ROWS
+
+            buf, diag = node._state_buf, law.diagnostic_array()
+
+            def copy_rows():
+                buf[_STATE_DIAG_ROWS] = diag[_LAW_DIAG_ROWS]
+            results['law.diagnostic_array() rows'] = _stats(_time_loop(copy_rows, n))
+    finally:
+        if reader is not None:
+            reader.terminate()
+            reader.wait()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return results
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--ticks', type=int, default=20000)
+    parser.add_argument('--kind', choices=('aitsm', 'itsm'), default='aitsm')
+    parser.add_argument('--json', action='store_true')
+    parser.add_argument('--paced', action='store_true', help='1 ms between timed calls')
+    parser.add_argument('--spin', action='store_true',
+                        help='with --paced: wait by spinning on time.perf_counter, not sleeping')
+    parser.add_argument('--readers', action='store_true',
+                        help='another process subscribes to the commands and the state')
+    args = parser.parse_args(argv)
+    global PACE_S, PACE_SPIN
+    PACE_S = 1e-3 if args.paced else None
+    PACE_SPIN = bool(args.spin)
+    with open('/proc/loadavg') as f:
+        load = f.read().split()[0]
+    results = run(args.kind, args.ticks, args.readers)
+    pacing = ('back to back' if not args.paced
+              else 'paced 1 ms, spinning' if args.spin else 'paced 1 ms, sleeping')
+    print(f'{args.kind}, {args.ticks} ticks, load {load}, {pacing}, '
+          f'{"a reader" if args.readers else "no reader"} on the topics')
+    for name, r in results.items():
+        print(f'  {name:24s} p50 {r["p50_us"]:7.2f} us  p99 {r["p99_us"]:7.2f} us')
+    if args.json:
+        print(json.dumps({'load': float(load), 'paced': args.paced, 'readers': args.readers,
+                          **results}))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
