@@ -41,7 +41,6 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
-from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from std_srvs.srv import Trigger
@@ -257,6 +256,12 @@ class ControllerNode(Node):
         self._rate_limited = 0         # ticks on which the rate limit changed the effort
         self._position_limited = 0     # ticks on which a position limit zeroed an effort
         self._rate_prev = np.zeros(n)  # the effort applied at the previous tick
+        self._zeros = np.zeros(n)
+        self._limits_of = None         # the SafetyValues _max_step was derived from
+        # Compile the limits kernel now, not on the first tick.
+        safety.limit_command(self._zeros, self._zeros, np.full(n, np.inf), self._zeros,
+                             self._zeros, np.full(n, -np.inf), np.full(n, np.inf),
+                             np.ones(n), np.empty(n), np.empty(n))
         self._ticks = 0                # state messages published
         self._warn_fault = _Throttle(WARN_PERIOD_S)
         self._warn_recover = _Throttle(WARN_PERIOD_S)
@@ -481,14 +486,17 @@ class ControllerNode(Node):
         discrete time; the offline loop's ``t = k * dt``, to the bit), so that jitter in the
         stamps does not reach qd and a lockstep run samples exactly the offline reference.
         """
-        elapsed = (self._reference_now(stamp) - self._t0).nanoseconds
+        elapsed = self._reference_now(stamp) - self._t0
         if self._trigger == 'state':
             dt_ns = round(self._dt * 1e9)
             return ((elapsed + dt_ns // 2) // dt_ns) * self._dt
         return elapsed * 1e-9
 
     def _reference_now(self, stamp):
-        """The time the reference is sampled at (``t`` = this minus its value at start).
+        """The time the reference is sampled at [ns] (``t`` = this minus its value at start).
+
+        Integer nanoseconds, not rclpy ``Time`` objects: their arithmetic cost about 9 us
+        of a 64 us tick.
 
         ``trigger: timer``: the node clock (simulation time with ``use_sim_time``).
         ``trigger: state``: the stamp of the JointState being used, which in lockstep is the
@@ -497,8 +505,8 @@ class ControllerNode(Node):
         clock may still read the previous step, which would make qd(t) differ run to run.
         """
         if self._trigger == 'state':
-            return Time.from_msg(stamp, clock_type=self.get_clock().clock_type)
-        return self.get_clock().now()
+            return stamp.sec * 1_000_000_000 + stamp.nanosec
+        return self.get_clock().now().nanoseconds
 
     def _on_timer(self):
         now = time.perf_counter()
@@ -602,7 +610,7 @@ class ControllerNode(Node):
         self._publish_command(zero, self.get_clock().now().to_msg())
         self._last_tau = self._rate_prev = zero
         buf = self._state_buf
-        buf[_I['t']] = (self._reference_now(self._sample[1]) - self._t0).nanoseconds * 1e-9
+        buf[_I['t']] = (self._reference_now(self._sample[1]) - self._t0) * 1e-9
         buf[_I['tau_raw']] = zero
         buf[_I['tau']] = zero
         buf[_I['period']] = period
@@ -615,34 +623,48 @@ class ControllerNode(Node):
     def _apply_limits(self, tau, q, msg):
         """After the law: rate limit, position limits, the final check; TDE is told.
 
-        Returns ``(tau, fault, limited)``: the effort to publish, the fault code of the
+        One compiled call (:func:`safety.limit_command`). Returns ``(tau, fault, limited)``:
+        the effort to publish (finite, within ``+-effort_limit``), the fault code of the
         tick and per joint 1 (rate limit) + 2 (position limit) where a stage changed it.
         """
         s = self._safety
-        law_tau = tau
-        tau, rate = safety.limit_rate(tau, self._rate_prev, s.max_step(self._dt))
-        limited = rate.astype(float)
-        if np.any(np.isfinite(s.position_lower)) or np.any(np.isfinite(s.position_upper)):
-            dq = self._selector.effort(msg.name, msg.velocity)  # the same gather, by name
-            tau, pos = safety.position_limited(tau, q, np.zeros(self._n) if dq is None else dq,
-                                               s.position_lower, s.position_upper)
-            if pos.any():
+        if s is not self._limits_of:
+            # Derived once per accepted parameter set, not per tick.
+            self._limits_of = s
+            self._max_step = s.max_step(self._dt)
+            self._has_position_limits = bool(np.any(np.isfinite(s.position_lower))
+                                             or np.any(np.isfinite(s.position_upper)))
+        dq = self._zeros
+        if self._has_position_limits:
+            velocity = self._selector.effort(msg.name, msg.velocity)  # the same gather
+            if velocity is not None:
+                dq = velocity
+        out = np.empty(self._n)
+        limited = np.empty(self._n)
+        limit = self._law.gains.effort_limit
+        finite = safety.limit_command(tau, self._rate_prev, self._max_step, q, dq,
+                                      s.position_lower, s.position_upper, limit, out, limited)
+        fault = safety.FAULT_NONE
+        if not finite:
+            fault = safety.FAULT_NONFINITE
+            self._nonfinite += 1
+            if self._warn_nonfinite.ready():
+                self.get_logger().error(f'non-finite torque {tau.tolist()!r} '
+                                        f'({self._nonfinite} so far): commanding zero')
+        if limited.any():
+            self._rate_limited += bool(np.any(limited % 2.0 == 1.0))
+            if np.any(limited >= 2.0):
                 self._position_limited += 1
-                limited += 2.0 * pos
                 if self._warn_limit.ready():
                     self.get_logger().warning(
                         f'position limit: q = {q.tolist()!r}, limits '
                         f'{s.position_lower.tolist()!r} .. {s.position_upper.tolist()!r}: '
                         f'effort pushing further set to 0 ({self._position_limited} ticks so '
                         'far)')
-        self._rate_limited += bool(rate.any())
-        nonfinite = self._nonfinite
-        tau = self._safe(tau)
-        if not np.array_equal(tau, law_tau):
-            self._law.record_applied(tau)  # TDE must see the torque actually applied
-        self._rate_prev = tau
-        fault = safety.FAULT_NONFINITE if self._nonfinite != nonfinite else safety.FAULT_NONE
-        return tau, fault, limited
+        if not np.array_equal(out, tau):
+            self._law.record_applied(out)  # TDE must see the torque actually applied
+        self._rate_prev = out
+        return out, fault, limited
 
     def _fill_safety_rows(self, buf, fault, limited):
         buf[_I['fault']] = fault
@@ -694,20 +716,6 @@ class ControllerNode(Node):
             level=level, name=f'{self.get_name()}: safety', message=text,
             hardware_id=self.get_fully_qualified_name(),
             values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
-
-    def _safe(self, tau):
-        """The last line before the motor: finite and within +-effort_limit, always."""
-        limit = self._law.gains.effort_limit
-        if not np.all(np.isfinite(tau)):
-            self._nonfinite += 1
-            if self._warn_nonfinite.ready():
-                self.get_logger().error(f'non-finite torque {tau.tolist()!r} '
-                                        f'({self._nonfinite} so far): commanding zero')
-            tau = np.zeros(self._n)
-        tau = np.clip(tau, -limit, limit)
-        if not (np.all(np.isfinite(tau)) and np.all(np.abs(tau) <= limit)):
-            raise RuntimeError(f'torque {tau.tolist()!r} outside +-{limit.tolist()!r}')
-        return tau
 
     def _publish_command(self, tau, stamp):
         msg = self._cmd_msg

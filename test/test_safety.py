@@ -159,6 +159,57 @@ def test_safe_command_is_always_finite_and_within_the_limit(tau):
         assert np.all(out == 0.0)
 
 
+def _limits_reference(tau, prev, step, q, dq, lower, upper, limit):
+    """The controller's stages one by one, with the numpy functions."""
+    out, rate = safety.limit_rate(tau, prev, step)
+    out, pos = safety.position_limited(out, q, dq, lower, upper)
+    out, nonfinite = safety.safe_command(out, limit)
+    return out, rate.astype(float) + 2.0 * pos, not nonfinite
+
+
+_ANY = st.floats(allow_nan=True, allow_infinity=True, width=64)
+_FINITE = st.floats(-100.0, 100.0)
+
+
+@settings(max_examples=500, deadline=None)
+@given(tau=st.lists(_ANY, min_size=3, max_size=3),
+       prev=st.lists(st.floats(-40.0, 40.0), min_size=3, max_size=3),
+       step=st.lists(st.one_of(st.just(math.inf), st.floats(0.0, 50.0)), min_size=3,
+                     max_size=3),
+       q=st.lists(_FINITE, min_size=3, max_size=3),
+       dq=st.lists(_FINITE, min_size=3, max_size=3),
+       lower=st.lists(st.one_of(st.just(-math.inf), st.floats(-2.0, 0.0)), min_size=3,
+                      max_size=3),
+       upper=st.lists(st.one_of(st.just(math.inf), st.floats(0.0, 2.0)), min_size=3,
+                      max_size=3))
+def test_the_compiled_limits_equal_the_numpy_stages(tau, prev, step, q, dq, lower, upper):
+    args = [np.array(v, dtype=float) for v in (tau, prev, step, q, dq, lower, upper)]
+    limit = np.array([40.0, 30.0, 20.0])
+    want, want_flags, want_finite = _limits_reference(*args, limit)
+    out, flags = np.full(3, np.nan), np.full(3, np.nan)
+    finite = safety.limit_command(*args, limit, out, flags)
+    assert finite == want_finite
+    np.testing.assert_array_equal(out, want)
+    assert np.all(np.isfinite(out)) and np.all(np.abs(out) <= limit)
+    if finite:  # the flags say what changed, when there was something to change
+        np.testing.assert_array_equal(flags, want_flags)
+
+
+def test_the_compiled_limits_by_hand():
+    inf = np.full(2, np.inf)
+    out, flags = np.empty(2), np.empty(2)
+    # rate limit 0.5 N m per tick from (1, 1); joint 2 at its upper limit pushing further
+    assert safety.limit_command(np.array([3.0, 5.0]), np.array([1.0, 1.0]),
+                                np.array([0.5, 0.5]), np.array([0.0, 1.0]), np.zeros(2),
+                                -inf, np.array([inf[0], 1.0]), np.array([40.0, 40.0]),
+                                out, flags)
+    np.testing.assert_array_equal(out, [1.5, 0.0])    # 1 + 0.5 > 0 at the upper limit: 0
+    np.testing.assert_array_equal(flags, [1.0, 3.0])
+    assert not safety.limit_command(np.array([np.nan, 5.0]), np.zeros(2), inf, np.zeros(2),
+                                    np.zeros(2), -inf, inf, np.array([40.0, 40.0]), out, flags)
+    np.testing.assert_array_equal(out, [0.0, 0.0])
+
+
 # ------------------------------------------------------------------ parameters
 def test_safety_values_accept_the_defaults_and_limits():
     v = safety.check_safety_values(OK_VALUES, 2, DT)

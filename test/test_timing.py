@@ -3,9 +3,10 @@
 The first part is ROS-free: percentiles and late / missed counting checked against values
 worked out by hand, :class:`~aitsm_control.timing.TickStats`, and the policy for ticks that
 come late (the law keeps the nominal period; samples it missed are counted, and bridged in
-its history with ``missed_samples: bridge``, ``docs/performance.md``). The process tests (``@pytest.mark.slow``) run the simulator and
-the controller in a random ROS_DOMAIN_ID and namespace of their own and listen to
-``diagnostics``; nothing here measures speed (that is ``bench/realtime_loop.py``).
+its history with ``missed_samples: bridge``, ``docs/performance.md``). The process tests
+(``@pytest.mark.slow``) run the simulator and the controller in a random ROS_DOMAIN_ID and
+namespace of their own and listen to ``diagnostics``; nothing here measures speed (that is
+``bench/realtime_loop.py``).
 """
 
 import math
