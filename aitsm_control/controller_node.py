@@ -86,9 +86,6 @@ _LAW_DIAG_ROWS = np.array([DIAGNOSTIC_NAMES.index(name) for name in _DIAG_ROWS],
 #: Values of the ``timer`` parameter (what calls the tick); docs/performance.md.
 TIMERS = ('loop', 'ros')
 DEFAULT_TIMER = 'loop'
-#: What the law does with driver samples it did not step with (docs/performance.md).
-GAP_POLICIES = ('hold', 'bridge')
-DEFAULT_GAP_POLICY = 'hold'
 #: Default of ``loop_spin_us`` [us].
 DEFAULT_LOOP_SPIN_US = 0.0
 #: Period of the ``diagnostics`` messages [s] (steady time).
@@ -531,7 +528,7 @@ class ControllerNode(Node):
             qd, dqd, ddqd = self._override
         else:
             qd, dqd, ddqd = self._sinusoid.sample(t)
-        self._bridge_gap(q, stamp)
+        self._count_missed_samples(stamp)
         c0 = time.perf_counter()
         tau = self._law.step(q, qd, dqd, ddqd)
         compute = time.perf_counter() - c0
@@ -731,7 +728,7 @@ class ControllerNode(Node):
         """The ``executor`` parameter, tick statistics, the gap policy and ``diagnostics``.
 
         Everything about loop timing (docs/performance.md) is set up here; the tick calls
-        :meth:`_note_period`, :meth:`_bridge_gap` and ``self._tick_stats.record_work``.
+        :meth:`_note_period`, :meth:`_count_missed_samples` and ``self._tick_stats.record_work``.
         """
         #: Read by main(): which executor spins this node.
         self.executor_kind = self._declare_choice(
@@ -745,15 +742,6 @@ class ControllerNode(Node):
             'time.perf_counter deadlines between the executor callbacks, in the same '
             'thread (steady time only; with use_sim_time the rclpy timer is used); ros = an '
             'rclpy timer on the node clock (docs/performance.md).')
-        self._gap_policy = self._declare_choice(
-            'missed_samples', DEFAULT_GAP_POLICY, GAP_POLICIES,
-            'Driver samples the law did not step with (a late tick, from the stamps): '
-            'hold = step once on the newest sample with the nominal period, history '
-            'untouched; bridge = first insert the missed samples into the TDE history '
-            '(interpolated positions, held torque). bridge needs stamps that are the '
-            "driver's true sample times; the simulator in real time stamps wall time while "
-            'its plant advances one period per callback, so use hold with it '
-            '(docs/performance.md).')
         spin_us = self._declare('loop_spin_us', DEFAULT_LOOP_SPIN_US, ParameterDescriptor(
             description='timer: loop: busy-poll the executor this long before each tick '
             'instead of sleeping [us] (a tick on a CPU just woken from idle runs slower); '
@@ -769,7 +757,6 @@ class ControllerNode(Node):
         self._steps_on_sample = 0      # law steps taken with that sample
         self._gaps = 0                 # new samples that came after missed ones
         self._samples_missed = 0       # driver samples the law did not step with
-        self._samples_bridged = 0      # of those, bridged in the law's history
         self._late_warned = 0          # late ticks already reported in a warning
         self._worst_period = 0.0       # longest late period since the last warning
         self._warn_late = _Throttle(WARN_PERIOD_S)
@@ -815,10 +802,12 @@ class ControllerNode(Node):
             self._late_warned = st.late_ticks
             self._worst_period = 0.0
 
-    def _bridge_gap(self, q, stamp):
-        """The late-tick policy: the law keeps the nominal period. Samples it missed (the
-        driver's stamps say so) are counted, and with ``missed_samples: bridge`` inserted
-        into its history before it steps."""
+    def _count_missed_samples(self, stamp):
+        """Count the driver samples the law did not step with, from the stamps.
+
+        The late-tick policy is to hold: the law steps once on the newest sample with the
+        nominal period and its history as it is (``docs/performance.md``, "Late and missed
+        ticks", says why not ``law.bridge_gap``)."""
         ns = stamp.sec * 1_000_000_000 + stamp.nanosec
         if ns == self._prev_stamp_ns:
             self._steps_on_sample += 1  # no new sample: this step re-uses the last one
@@ -830,9 +819,6 @@ class ControllerNode(Node):
         if missed:
             self._gaps += 1
             self._samples_missed += missed
-            if self._gap_policy == 'bridge':
-                self._samples_bridged += missed
-                self._law.bridge_gap(missed, q, self._last_tau)
 
     def _timing_diagnostics(self):
         """Diagnostics provider: loop timing over the last second.
@@ -874,8 +860,6 @@ class ControllerNode(Node):
             'tick_p99_us': f'{w["busy_p99_us"]:.1f}',
             'stale_ticks_total': self._stale_ticks,
             'samples_missed_total': self._samples_missed,
-            'samples_bridged_total': self._samples_bridged,
-            'missed_samples': self._gap_policy,
             'ticks_total': st.ticks,
             'executor': self.executor_kind,
         }

@@ -3,7 +3,7 @@
 It stands where a real hardware driver stands (see ``docs/driver_contract.md``):
 
 - publishes ``joint_states`` (sensor_msgs/JointState) at ``rate_hz`` from the first tick:
-  ``header.stamp`` = the node clock's time of the sample, ``name`` = ``joint_names``,
+  ``header.stamp`` = the time of the sample's plant tick (see Timing), ``name`` = ``joint_names``,
   ``position`` = quantized encoder reading [rad], ``velocity`` = its finite difference
   [rad/s], ``effort`` = the motor torque applied during the tick [N m];
 - subscribes to ``joint_commands`` (sensor_msgs/JointState, ``effort`` matched to the joints
@@ -17,9 +17,15 @@ It stands where a real hardware driver stands (see ``docs/driver_contract.md``):
   controller that starts from the reported effort (the package's does) takes over without a
   bump; one that starts from zero lets the arm sag until it catches up.
 
-Timing: one timer callback = one plant tick of 1 / ``rate_hz``. A late callback does not
-catch up by stepping several ticks: simulated time then falls behind the clock, and each
-late callback (gap > 1.5 periods) is counted and warned about (throttled).
+Timing: simulated time keeps up with the clock, as a real arm's physics does. Each timer
+callback runs the plant ticks of 1 / ``rate_hz`` that are due by the steady clock since the
+first callback (one, normally; more after a late callback, with the held command; none for
+a callback that comes right after such a catch-up) and publishes the sample of each,
+stamped with the time of its plant tick on that grid: every plant tick has its sample, the
+stamps are whole periods apart, and a late callback publishes the samples it owed at
+once, as a driver with a send queue does. Late callbacks (gap > 1.5 periods) are counted
+and warned about (throttled). After a stall of more than ``MAX_CATCH_UP_TICKS`` the rest
+is not replayed: the arm is frozen over it (counted as skipped).
 
 Parameters are those of ``config/simulator.yaml`` (see ``docs/simulator.md``) plus
 ``hold_until_first_command``, ``command_topic`` and ``commands_array_topic``. Only
@@ -75,6 +81,9 @@ STATE_TOPIC = 'joint_states'
 
 #: Late callback: the gap since the previous timer callback exceeds this many periods.
 LATE_FACTOR = 1.5
+#: At most this many plant ticks are run in one callback to catch up with the clock (1 s at
+#: 1 kHz, 6 ms of integration); a longer stall is skipped, the arm frozen over it.
+MAX_CATCH_UP_TICKS = 1000
 #: Minimum interval between two warnings of the same kind [s].
 WARN_THROTTLE_S = 2.0
 #: Minimum interval between two "timer late" warnings [s].
@@ -187,7 +196,8 @@ PARAMETERS: dict[str, ParamInfo] = {
     'lockstep': ParamInfo(
         _P.PARAMETER_BOOL, '-', 'node',
         'true: publish /clock and step only when the command stamped with the current step '
-        'has arrived (deterministic simulation time); false: one step per wall timer tick'),
+        'has arrived (deterministic simulation time); false: the plant keeps up with the '
+        'wall clock, one step per tick due (Timing, below)'),
     'lockstep_timeout_s': ParamInfo(
         _P.PARAMETER_DOUBLE, 's', 'node',
         'lockstep: wall time to wait for a step command; then the step is taken with the '
@@ -253,7 +263,8 @@ class SimulatorStats:
 
     ticks: int = 0
     late_callbacks: int = 0
-    missed_ticks: int = 0
+    missed_ticks: int = 0      # plant ticks a late callback ran to catch up with the clock
+    skipped_ticks: int = 0     # ... and the ones beyond MAX_CATCH_UP_TICKS, not run
     commands_applied: int = 0
     commands_dropped: int = 0
     commands_clamped: int = 0
@@ -401,6 +412,10 @@ class SimulatorNode(Node):
         self.add_post_set_parameters_callback(self._after_set_parameters)
 
         self._last_cb = None
+        self._clock_origin = None      # perf_counter of plant tick 0 (one period before the
+        self._stamp_origin_ns = 0      # first callback) and its node-clock stamp [ns]
+        self._plant_ticks = 0          # plant ticks since then, run or skipped
+        self._period_ns = int(round(self._period * 1e9))
         self._last_late_warn = -math.inf
         self._timer = self.create_timer(self._period, self._on_timer)
         self._setup_lockstep(values)
@@ -538,32 +553,63 @@ class SimulatorNode(Node):
             gap = now_s - self._last_cb
             if gap > LATE_FACTOR * self._period:
                 self.stats.late_callbacks += 1
-                self.stats.missed_ticks += round(gap / self._period) - 1
                 if now_s - self._last_late_warn > LATE_WARN_THROTTLE_S:
                     self._last_late_warn = now_s
                     self.get_logger().warning(
                         f'timer late: {gap * 1e3:.1f} ms since the previous tick '
                         f'({self.stats.late_callbacks} late callbacks, '
-                        f'{self.stats.missed_ticks} ticks behind the clock so far)'
+                        f'{self.stats.missed_ticks} plant ticks caught up so far)'
                     )
         self._tick_gap = 0.0 if self._last_cb is None else now_s - self._last_cb
         self._last_cb = now_s
 
-        if self._released:
-            self._arm.step(self._command_for_tick(self._tick_gap))
-            self._check_divergence()
-            q, dq, eff = self._arm.measure()
-        else:
-            # Held: the plant was reset at equilibrium with the holding torque g(q0) on
-            # its actuator, which measure() reports as the applied effort.
-            q, dq, eff = self._arm.measure()
+        due = self._ticks_due(now_s)
+        if due == 0:
+            return  # the plant is ahead of the clock after a catch-up: no new sample yet
+        # Held: the plant was reset at equilibrium with the holding torque g(q0) on its
+        # actuator, which measure() reports as the applied effort; time goes on.
+        command = self._command_for_tick(self._tick_gap) if self._released else None
+        first = self._plant_ticks - due + 1
+        for k in range(first, self._plant_ticks + 1):
+            if command is not None:
+                self._arm.step(command)
+                self._check_divergence()
+            self._publish_tick(k)
+
+    def _publish_tick(self, k: int) -> None:
+        """Publish the sample of plant tick k, stamped with its time on the grid."""
+        q, dq, eff = self._arm.measure()
         self.stats.ticks += 1
         msg = self._msg
-        msg.header.stamp = self.get_clock().now().to_msg()
+        ns = self._stamp_origin_ns + k * self._period_ns
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
         msg.position = q.tolist()
         msg.velocity = dq.tolist()
         msg.effort = eff.tolist()
         self._pub.publish(msg)
+
+    def _ticks_due(self, now_s: float) -> int:
+        """Plant ticks to run now so that simulated time is the clock's, to half a period.
+
+        Plant tick k is due at ``origin + k * period``; the origin is one period before the
+        first callback, whose own wake-up delay thus sets the phase (later callbacks may
+        wake up to half a period earlier or later than it without a tick too many or too
+        few).
+        """
+        if self._clock_origin is None:
+            self._clock_origin = now_s - self._period
+            self._stamp_origin_ns = self.get_clock().now().nanoseconds - self._period_ns
+        due = int((now_s - self._clock_origin) / self._period + 0.5) - self._plant_ticks
+        if due <= 0:
+            return 0
+        if due > 1:
+            self.stats.missed_ticks += min(due, MAX_CATCH_UP_TICKS) - 1
+        if due > MAX_CATCH_UP_TICKS:
+            self.stats.skipped_ticks += due - MAX_CATCH_UP_TICKS
+            self._plant_ticks += due - MAX_CATCH_UP_TICKS
+            due = MAX_CATCH_UP_TICKS
+        self._plant_ticks += due
+        return due
 
     # ------------------------------------------------------------------ lockstep
     def _read_lockstep(self, values: dict[str, Any]) -> None:
@@ -704,7 +750,8 @@ class SimulatorNode(Node):
             # logger without the node's rosout publisher still prints.
             rclpy.logging.get_logger(NODE_NAME).info(
                 f'stopping after {s.ticks} ticks: {s.late_callbacks} late callbacks '
-                f'({s.missed_ticks} ticks behind), {s.commands_applied} commands applied, '
+                f'({s.missed_ticks} plant ticks caught up, {s.skipped_ticks} skipped), '
+                f'{s.commands_applied} commands applied, '
                 f'{s.commands_dropped} dropped, {s.commands_clamped} clamped, '
                 f'{s.command_timeouts} command timeouts'
             )

@@ -194,17 +194,34 @@ def check_plumbing(run):
 
 
 def tracking_error_deg(run):
+    """max |e| over TRACKING_WINDOW_S of reference time, in the last stretch of the run.
+
+    A stall of the simulator longer than state_timeout trips the watchdog; on recovery the
+    law restarts and so does reference time (docs/safety.md), and the run goes on until
+    that stretch reaches RUN_S. Tracking is
+    judged on the stretch after the last restart, which starts like the first one.
+    """
     s = run['states']
+    t = s['t'][:, 0]
+    restarts = np.flatnonzero(np.diff(t) < 0)
+    start = restarts[-1] + 1 if restarts.size else 0
+    t, e = t[start:], s['e'][start:]
     lo, hi = TRACKING_WINDOW_S
-    mask = (s['t'][:, 0] >= lo) & (s['t'][:, 0] <= hi)
-    return np.degrees(np.abs(s['e'][mask]).max(axis=0))
+    mask = (t >= lo) & (t <= hi)
+    assert mask.sum() > 0.5 * (hi - lo) * 1000.0, 'too few ticks in the tracking window'
+    return np.degrees(np.abs(e[mask]).max(axis=0))
 
 
 @pytest.mark.parametrize('kind', ['aitsm', 'itsm'])
 def test_closed_loop_tracks(tmp_path, kind):
-    run = run_loop(tmp_path, kind)
+    # The shipped 10 ms state_timeout is tested in test_faults.py. Here, on a shared machine,
+    # a stall of the simulator in its first milliseconds (seen: 10.5 and 11.9 ms) trips it,
+    # and the arm then restarts from where it fell under zero torque: a test of the start
+    # transient, not of tracking. 0.5 s keeps the watchdog on for a loop that really stops.
+    run = run_loop(tmp_path, kind, ('-p', 'state_timeout:=0.5'))
     check_plumbing(run)
     err = tracking_error_deg(run)
     print(f'{kind}: max |e| over {TRACKING_WINDOW_S} s = {err.round(3)} deg, '
-          f'late ticks {run["states"]["late_ticks"][-1, 0]:.0f}')
+          f'late ticks {run["states"]["late_ticks"][-1, 0]:.0f}, '
+          f'watchdog trips {run["states"]["faults"][-1, 0]:.0f}')
     assert np.all(err < TRACKING_BOUND_DEG), f'max |e| = {err} deg'

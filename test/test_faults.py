@@ -358,26 +358,33 @@ def test_simulator_command_timeout_applies_zero_until_commands_return():
         n._timer.cancel()
         cmd = JointState(name=list(JOINTS), effort=[5.0, 1.0])
         n._on_joint_command(cmd)
-        n._on_timer()
+
+        def callback():  # a timer callback with a plant tick due (the plant keeps time)
+            time.sleep(0.0011)
+            n._on_timer()
+
+        callback()
         assert n.arm.measure()[2].tolist() == [5.0, 1.0]
         time.sleep(0.06)               # > command_timeout (0.05 s); no upper bound needed
         n._on_timer()                  # a late tick (60 ms): a command may be queued, wait one
         assert n.arm.measure()[2].tolist() == [5.0, 1.0] and n.stats.command_timeouts == 0
-        n._on_timer()
+        callback()
         assert n.arm.measure()[2].tolist() == [0.0, 0.0]
         assert n.stats.command_timeouts == 1
-        n._on_timer()
+        callback()
         assert n.arm.measure()[2].tolist() == [0.0, 0.0]
         n._on_joint_command(cmd)       # commands return
-        n._on_timer()
+        callback()
         assert n.arm.measure()[2].tolist() == [5.0, 1.0]
         n.destroy_node()
         off = SimulatorNode(context=ctx, parameter_overrides=[
             Parameter('command_timeout', value=0.0)])
         off._timer.cancel()
         off._on_joint_command(cmd)
+        off._on_timer()
         time.sleep(0.06)
         off._on_timer()
+        time.sleep(0.0011)
         off._on_timer()
         assert off.arm.measure()[2].tolist() == [5.0, 1.0]    # 0 = off: held forever
         off.destroy_node()

@@ -33,7 +33,7 @@ def test_quick_start_commands_are_the_ones_ci_runs():
     test_command = 'bash scripts/setup.sh && .venv/bin/python -m pytest'
     assert test_command in readme
     assert test_command in ci
-    assert 'bash scripts/setup.sh && .venv/bin/trial --mode offline --out results' in readme
+    assert 'bash scripts/setup.sh && .venv/bin/trial --mode lockstep --out results' in readme
 
 
 @pytest.mark.slow

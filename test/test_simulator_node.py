@@ -9,6 +9,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -297,16 +298,42 @@ def test_command_matching_in_process(node):
     assert n.arm.measure()[2].tolist() == [LIMIT, -1.0]
 
 
+def _callbacks(n, count):
+    """``count`` timer callbacks a little more than a period apart (each has a tick due)."""
+    for _ in range(count):
+        time.sleep(0.0011)
+        n._on_timer()
+
+
 def test_held_arm_does_not_move_in_process(node):
     n = node()
     q = n.arm.state
-    for _ in range(50):
-        n._on_timer()
+    _callbacks(n, 50)
     assert np.array_equal(n.arm.state, q) and n.arm.tick == 0
+    assert n.stats.ticks == n._plant_ticks >= 50        # time went on: a sample per tick
     free = node(hold_until_first_command=False)
-    for _ in range(50):
-        free._on_timer()
-    assert free.arm.tick == 50 and free.arm.q[0] < q[0]  # zero torque: joint 1 sags
+    _callbacks(free, 50)
+    # every plant tick due by the clock was run (some callbacks catch up more than one)
+    assert free.arm.tick == free._plant_ticks == free.stats.ticks >= 50
+    assert free.arm.q[0] < q[0]                         # zero torque: joint 1 sags
+
+
+def test_the_plant_keeps_up_with_the_clock_and_stamps_its_ticks(node):
+    """A late callback runs the ticks it owes and publishes each sample, stamped on the
+    period grid; a callback with no tick due publishes nothing."""
+    n = node(hold_until_first_command=False)
+    stamps = []
+    n._pub = SimpleNamespace(publish=lambda m: stamps.append(
+        m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec))
+    n._on_timer()
+    assert n.arm.tick == 1 and len(stamps) == 1
+    time.sleep(0.0052)                                  # a callback 5 periods late
+    n._on_timer()
+    assert n.arm.tick in (5, 6, 7) and len(stamps) == n.arm.tick
+    assert n.stats.late_callbacks == 1 and n.stats.missed_ticks == n.arm.tick - 2
+    n._on_timer()                                       # right after: nothing due yet
+    assert len(stamps) == n.arm.tick
+    assert set(np.diff(stamps)) == {1_000_000}          # whole periods, no gap
 
 
 # ---------------------------------------------------------------------- over DDS

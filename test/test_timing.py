@@ -2,13 +2,14 @@
 
 The first part is ROS-free: percentiles and late / missed counting checked against values
 worked out by hand, :class:`~aitsm_control.timing.TickStats`, and the policy for ticks that
-come late (the law keeps the nominal period; samples it missed are counted, and bridged in
-its history with ``missed_samples: bridge``, ``docs/performance.md``). The process tests
+come late (the law keeps the nominal period and steps on the newest sample; samples it
+missed are counted, ``docs/performance.md``). The process tests
 (``@pytest.mark.slow``) run the simulator and the controller in a random ROS_DOMAIN_ID and
 namespace of their own and listen to ``diagnostics``; nothing here measures speed (that is
 ``bench/realtime_loop.py``).
 """
 
+import importlib.util
 import math
 import os
 import random
@@ -200,12 +201,10 @@ def test_bridge_does_nothing_without_a_gap_or_before_the_first_step():
         np.testing.assert_array_equal(a.diagnostics()[name], b.diagnostics()[name])
 
 
-def _node_like(law, policy='bridge'):
-    """The attributes ControllerNode._bridge_gap uses, without ROS."""
+def _node_like(law):
+    """The attributes ControllerNode._count_missed_samples uses, without ROS."""
     return SimpleNamespace(_law=law, _period_ns=1_000_000, _prev_stamp_ns=0,
-                           _steps_on_sample=0, _gaps=0, _samples_missed=0,
-                           _samples_bridged=0, _gap_policy=policy,
-                           _last_tau=np.array([1.0, 2.0]))
+                           _steps_on_sample=0, _gaps=0, _samples_missed=0)
 
 
 def _stamp(k):
@@ -213,29 +212,29 @@ def _stamp(k):
     return SimpleNamespace(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
-def test_node_bridges_by_stamps_and_counts_stale_steps():
+def test_node_counts_missed_samples_by_stamps_and_leaves_the_history_alone():
     from aitsm_control.controller_node import ControllerNode
 
     calls = []
     fake = _node_like(SimpleNamespace(bridge_gap=lambda m, q, tau: calls.append(m)))
-    q = np.zeros(2)
     # samples used: 0, 1, 1 again (a stale tick), 3 (no gap: the stale step filled 2), 6
     for k in (0, 1, 1, 3, 6, 7):
-        ControllerNode._bridge_gap(fake, q, _stamp(k))
-    assert calls == [2]                   # 4 and 5 were missed
-    assert (fake._gaps, fake._samples_missed, fake._samples_bridged) == (1, 2, 2)
+        ControllerNode._count_missed_samples(fake, _stamp(k))
+    assert (fake._gaps, fake._samples_missed) == (1, 2)   # 4 and 5 were missed
+    assert calls == []                    # hold: the law's history is not touched
 
 
-def test_node_holds_by_default_and_only_counts_missed_samples():
-    from aitsm_control.controller_node import DEFAULT_GAP_POLICY, ControllerNode
-
-    assert DEFAULT_GAP_POLICY == 'hold'
-    calls = []
-    fake = _node_like(SimpleNamespace(bridge_gap=lambda m, q, tau: calls.append(m)), 'hold')
-    for k in (0, 1, 4, 5):
-        ControllerNode._bridge_gap(fake, np.zeros(2), _stamp(k))
-    assert calls == []                    # the history is not touched
-    assert (fake._gaps, fake._samples_missed, fake._samples_bridged) == (1, 2, 0)
+def test_holding_beats_bridging_when_ticks_are_missed():
+    """The reason the node holds (docs/performance.md): with 2 % of ticks missed, bridging
+    the gaps in the TDE history tracks several times worse than stepping on."""
+    spec = importlib.util.spec_from_file_location('late_ticks', REPO / 'bench' / 'late_ticks.py')
+    late_ticks = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(late_ticks)
+    hold = late_ticks.run('aitsm', 'hold', 0.02, period=20.0, seconds=8.0, seed=1)
+    bridge = late_ticks.run('aitsm', 'bridge', 0.02, period=20.0, seconds=8.0, seed=1)
+    clean = late_ticks.run('aitsm', 'hold', 0.0, period=20.0, seconds=8.0, seed=1)
+    assert np.all(hold < 1.5 * clean + 0.1), (hold, clean)
+    assert np.all(bridge > 3.0 * hold), (bridge, hold)
 
 
 # ============================================================ processes
@@ -321,8 +320,7 @@ class DiagnosticsListener:
 TIMING_KEYS = ('rate_hz', 'nominal_rate_hz', 'window_ticks', 'jitter_p50_us', 'jitter_p99_us',
                'jitter_max_us', 'late_ticks', 'late_ticks_total', 'missed_ticks_total',
                'compute_p50_us', 'compute_p99_us', 'tick_p50_us', 'tick_p99_us',
-               'stale_ticks_total', 'samples_missed_total', 'samples_bridged_total',
-               'missed_samples', 'ticks_total', 'executor')
+               'stale_ticks_total', 'samples_missed_total', 'ticks_total', 'executor')
 
 
 @pytest.mark.slow

@@ -341,7 +341,10 @@ class _TdeLaw:
         velocity is the mean velocity over the gap and the TDE acceleration carries no
         spike of ``(missed * dt * dq) / (d * dt)^2``. The integral and the adaptive
         variable are not advanced over the missed ticks (an error of ``missed * dt * g``
-        in the integral). See ``docs/performance.md``, "Late and missed ticks".
+        in the integral). See ``docs/performance.md``, "Late and missed ticks": measured on
+        the simulated arm it tracks worse than stepping on (``bench/late_ticks.py``), so the
+        controller node does not use it; it is here for that comparison and for laws
+        without TDE's two interleaved chains.
 
         Parameters
         ----------
