@@ -28,9 +28,13 @@ import math
 import os
 import signal
 import sys
+import threading
 import time
 
+import rclpy
+from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
 
 #: Values of the ``executor`` parameter; the first is the default.
 EXECUTORS = ('events', 'single')
@@ -38,7 +42,7 @@ DEFAULT_EXECUTOR = EXECUTORS[0]
 #: Longest wait in one ``spin_once`` [s]: bounds how long a stop request waits.
 SPIN_TIMEOUT_S = 0.1
 
-__all__ = ['DEFAULT_EXECUTOR', 'EXECUTORS', 'StopRequest', 'make_executor',
+__all__ = ['DEFAULT_EXECUTOR', 'EXECUTORS', 'BackgroundNode', 'StopRequest', 'make_executor',
            'set_timer_slack', 'set_timer_slack_from_env', 'spin', 'spin_with_deadlines']
 
 
@@ -51,6 +55,55 @@ def make_executor(kind, context=None):
     if kind == 'single':
         return SingleThreadedExecutor(context=context)
     raise ValueError(f'executor {kind!r}: must be one of {", ".join(EXECUTORS)}')
+
+
+class BackgroundNode:
+    """A node in a ROS context of its own, spun on a daemon thread.
+
+    For probes and listeners that run beside the nodes they watch (the tests, the
+    benchmarks): create the publishers and subscriptions on :attr:`node`, then
+    :meth:`start`; :meth:`close` stops the thread and shuts the context down.
+
+    Parameters
+    ----------
+    name : str
+        Node name.
+    namespace : str, optional
+        Node namespace; relative topic names resolve in it.
+    domain_id : int, optional
+        ROS_DOMAIN_ID of the context (default: the environment's).
+    executor : str, optional
+        One of :data:`EXECUTORS`; default ``single``.
+    """
+
+    def __init__(self, name, namespace='', domain_id=None, executor='single'):
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = Node(name, namespace=namespace, context=self.context)
+        self.executor = make_executor(executor, self.context)
+        self._thread = None
+
+    def start(self):
+        """Start spinning, once the node's entities exist."""
+        self.executor.add_node(self.node)
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self):
+        while self.context.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except Exception:  # the context shut down while waiting
+                if self.context.ok():
+                    raise
+
+    def close(self):
+        """Stop spinning, destroy the node and shut its context down."""
+        self.executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
 
 
 class StopRequest:

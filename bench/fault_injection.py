@@ -69,10 +69,6 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 import numpy as np  # noqa: E402
-import rclpy  # noqa: E402
-from rclpy.context import Context  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
-from rclpy.node import Node  # noqa: E402
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from rclpy.serialization import deserialize_message  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
@@ -80,6 +76,7 @@ from std_msgs.msg import Float64MultiArray  # noqa: E402
 
 from aitsm_control import bag_io, state_layout  # noqa: E402
 from aitsm_control.qos import publisher_qos  # noqa: E402
+from aitsm_control.spinning import BackgroundNode  # noqa: E402
 
 CONFIG = REPO / 'config'
 JOINTS = ('joint1', 'joint2')
@@ -148,13 +145,11 @@ class _Logged:
         return self.log_path.read_text(errors='replace')
 
 
-class Injector:
+class Injector(BackgroundNode):
     """Publishes bad joint_states and follows the controller's state (in this process)."""
 
     def __init__(self, domain, namespace):
-        self.context = Context()
-        rclpy.init(context=self.context, domain_id=domain)
-        self.node = Node('injector', namespace=namespace, context=self.context)
+        super().__init__('injector', namespace, domain)
         self.pub = self.node.create_publisher(JointState, 'joint_states', publisher_qos())
         self.lock = threading.Lock()
         self.last_js = None
@@ -166,18 +161,7 @@ class Injector:
                                       raw=True)
         self.node.create_subscription(Float64MultiArray, 'controller/state', self._on_state,
                                       latest, raw=True)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self):
-        while self.context.ok():
-            try:
-                self.executor.spin_once(timeout_sec=0.05)
-            except Exception:
-                if self.context.ok():
-                    raise
+        self.start()
 
     def _on_js(self, data):
         with self.lock:
@@ -195,13 +179,17 @@ class Injector:
         msg = deserialize_message(st[1], Float64MultiArray)
         return st[0], state_layout.decode_state(msg.data, msg.layout)
 
-    def wait_running(self, timeout, min_t=1.0):
-        """Until controller/state is fresh, at fault 0 and t >= min_t."""
+    def wait_running(self, timeout, min_t=1.0, since=None):
+        """Until controller/state is fresh, at fault 0 and t >= min_t.
+
+        ``since`` [steady s]: only a state received after it counts (a killed controller's
+        last states can still arrive, fresh-looking, after its replacement started).
+        """
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             st = self.state()
             if (st is not None and time.monotonic() - st[0] < 0.5 and st[1]['fault'][0] == 0
-                    and st[1]['t'][0] >= min_t):
+                    and st[1]['t'][0] >= min_t and (since is None or st[0] > since)):
                 return True
             time.sleep(0.05)
         return False
@@ -241,11 +229,6 @@ class Injector:
         msg.effort = list(base.effort)
         return msg
 
-    def close(self):
-        self.executor.shutdown(timeout_sec=1.0)
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
-        self._thread.join(timeout=5.0)
 
 
 # ------------------------------------------------------------------ the run
@@ -280,6 +263,7 @@ def run(out_dir, settle):
             raise RuntimeError('the loop did not start:\n' + ctl.log() + sim.log())
         for name, _ in ROWS:
             marks.append((name, time.time_ns()))
+            injected = time.monotonic()
             if name == 'simulator killed':
                 sim.kill()
                 time.sleep(FAULT_S)
@@ -308,7 +292,7 @@ def run(out_dir, settle):
                 time.sleep(FAULT_S)
                 ctl = start('controller')
                 procs.append(ctl)
-            if not inj.wait_running(START_TIMEOUT, min_t=0.5):
+            if not inj.wait_running(START_TIMEOUT, min_t=0.5, since=injected + FAULT_S):
                 print(f'warning: the loop did not come back after {name!r}', file=sys.stderr)
             time.sleep(settle)
         marks.append(('end', time.time_ns()))

@@ -23,24 +23,18 @@ joint 2 can wind up to hundreds of degrees.
 
 import os
 import random
-import signal
-import subprocess
-import sys
-import threading
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
-import rclpy
-from rclpy.context import Context
-from rclpy.experimental import EventsExecutor
-from rclpy.node import Node
+from node_processes import start_node, stop_node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
+from aitsm_control.spinning import BackgroundNode
 from aitsm_control.state_layout import decode_state
 
 REPO = Path(__file__).resolve().parents[1]
@@ -55,31 +49,7 @@ START_TIMEOUT = 30.0
 pytestmark = pytest.mark.slow
 
 
-def _start(module, params_file, domain, namespace, log_path, extra_args=()):
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED='1')
-    env['PYTHONPATH'] = os.pathsep.join([str(REPO), env.get('PYTHONPATH', '')]).rstrip(
-        os.pathsep)
-    log = open(log_path, 'wb')  # noqa: SIM115 - closed by _stop
-    proc = subprocess.Popen(
-        [sys.executable, '-m', module, '--ros-args', '--params-file', str(params_file),
-         '-r', f'__ns:={namespace}', *extra_args],
-        cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT)
-    return proc, log
-
-
-def _stop(proc, log):
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(15.0)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-    log.close()
-    return proc.returncode
-
-
-class Listener:
+class Listener(BackgroundNode):
     """Collects everything the loop publishes, on a background EventsExecutor.
 
     Raw subscriptions (serialized bytes, decoded after the run) and the EventsExecutor keep
@@ -89,9 +59,7 @@ class Listener:
 
     def __init__(self, domain, namespace):
         os.environ['ROS_DOMAIN_ID'] = str(domain)
-        self.context = Context()
-        rclpy.init(context=self.context, domain_id=domain)
-        self.node = Node('listener', namespace=namespace, context=self.context)
+        super().__init__('listener', namespace, domain, executor='events')
         self.joint_states, self.commands, self.states = [], [], []
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20000,
                          reliability=ReliabilityPolicy.RELIABLE)
@@ -99,18 +67,7 @@ class Listener:
                                       (JointState, 'joint_commands', self.commands),
                                       (Float64MultiArray, 'controller/state', self.states)):
             self.node.create_subscription(msg_type, topic, sink.append, qos, raw=True)
-        self.executor = EventsExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self):
-        while self.context.ok():
-            try:
-                self.executor.spin_once(timeout_sec=0.05)
-            except Exception:
-                if self.context.ok():
-                    raise
+        self.start()
 
     def last_t(self):
         if not self.states:
@@ -118,21 +75,15 @@ class Listener:
         msg = deserialize_message(self.states[-1], Float64MultiArray)
         return decode_state(msg.data, msg.layout)['t'][0]
 
-    def close(self):
-        self.executor.shutdown(timeout_sec=1.0)
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
-        self._thread.join(timeout=5.0)
-
 
 def run_loop(tmp_path, kind, controller_args=()):
     """Run simulator + controller until the controller's t passes RUN_S; return the data."""
     domain = random.SystemRandom().randint(1, 101)
     namespace = f'/loop{random.SystemRandom().getrandbits(40):010x}'
     listener = Listener(domain, namespace)
-    sim = _start('aitsm_control.simulator_node', CONFIG / 'simulator.yaml', domain,
+    sim = start_node('aitsm_control.simulator_node', CONFIG / 'simulator.yaml', domain,
                  namespace, tmp_path / 'simulator.log')
-    ctl = _start('aitsm_control.controller_node', CONFIG / f'{kind}.yaml', domain, namespace,
+    ctl = start_node('aitsm_control.controller_node', CONFIG / f'{kind}.yaml', domain, namespace,
                  tmp_path / 'controller.log', controller_args)
     try:
         deadline = time.monotonic() + START_TIMEOUT + 3 * RUN_S
@@ -141,7 +92,7 @@ def run_loop(tmp_path, kind, controller_args=()):
                 break
             time.sleep(0.1)
     finally:
-        codes = (_stop(*ctl), _stop(*sim))
+        codes = (stop_node(*ctl), stop_node(*sim))
         listener.close()
     logs = {name: (tmp_path / f'{name}.log').read_text(errors='replace')
             for name in ('simulator', 'controller')}

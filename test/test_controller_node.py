@@ -23,7 +23,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import rclpy
 from rcl_interfaces.msg import ParameterType
 from rcl_interfaces.srv import (
     DescribeParameters,
@@ -31,9 +30,6 @@ from rcl_interfaces.srv import (
     SetParameters,
     SetParametersAtomically,
 )
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -49,6 +45,7 @@ from aitsm_control.joint_state_check import (
     trajectory_point,
 )
 from aitsm_control.qos import publisher_qos
+from aitsm_control.spinning import BackgroundNode
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / 'config'
@@ -276,15 +273,13 @@ class ControllerProcess:
         return self.proc.returncode
 
 
-class Probe:
+class Probe(BackgroundNode):
     """The test side: a fake arm on ``joint_states`` plus listeners and service clients."""
 
     def __init__(self, domain_id, namespace='/', arm_rate_hz=500.0):
         os.environ['ROS_DOMAIN_ID'] = str(domain_id)
-        self.context = Context()
-        rclpy.init(context=self.context, domain_id=domain_id)
         # In the controller's namespace: relative names resolve to the same topics.
-        self.node = Node('probe', namespace=namespace, context=self.context)
+        super().__init__('probe', namespace, domain_id)
         self.lock = threading.Lock()
         self.commands = []   # (receive time, JointState)
         self.states = []     # (receive time, Float64MultiArray)
@@ -307,18 +302,7 @@ class Probe:
                                       self._collect(self.array_commands), keep_all)
         self.node.create_timer(1.0 / arm_rate_hz, self._arm_tick)
         self._clients = {}
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self):
-        while self.context.ok():
-            try:
-                self.executor.spin_once(timeout_sec=0.05)
-            except Exception:  # shutdown while waiting
-                if self.context.ok():
-                    raise
+        self.start()
 
     def _collect(self, sink):
         def cb(msg):
@@ -426,12 +410,6 @@ class Probe:
         assert ok, 'controller did not come up'
         self.call(GetParameters, 'controller/get_parameters',
                   GetParameters.Request(names=['rate_hz']), timeout=timeout)
-
-    def close(self):
-        self.executor.shutdown(timeout_sec=1.0)
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
-        self._thread.join(timeout=5.0)
 
 
 def _plain(value):

@@ -27,7 +27,6 @@ import numpy as np
 import pytest
 import rclpy
 from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -37,6 +36,7 @@ from std_msgs.msg import Float64MultiArray
 from aitsm_control import safety, state_layout
 from aitsm_control.controller_node import ControllerNode
 from aitsm_control.simulator_node import SimulatorNode
+from aitsm_control.spinning import BackgroundNode
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / 'config'
@@ -460,16 +460,14 @@ def controller(domain, ns, log, *args):
                 str(CONFIG / 'aitsm.yaml'), *args)
 
 
-class Listener:
+class Listener(BackgroundNode):
     """joint_states, commands and controller/state, with receive time (steady clock) and
     stamp [s]. Detection is judged on the stamps (the nodes' clocks): this Python listener
     may fall behind three 1 kHz streams on a busy machine, which would add its backlog to
     any receive-time measurement."""
 
     def __init__(self, domain, namespace):
-        self.context = Context()
-        rclpy.init(context=self.context, domain_id=domain)
-        self.node = Node('listener', namespace=namespace, context=self.context)
+        super().__init__('listener', namespace, domain)
         self.lock = threading.Lock()
         self.js, self.cmds, self.states = [], [], []
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000,
@@ -477,18 +475,7 @@ class Listener:
         self.node.create_subscription(JointState, 'joint_states', self._js, qos)
         self.node.create_subscription(JointState, 'joint_commands', self._cmd, qos)
         self.node.create_subscription(Float64MultiArray, 'controller/state', self._state, qos)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self):
-        while self.context.ok():
-            try:
-                self.executor.spin_once(timeout_sec=0.05)
-            except Exception:
-                if self.context.ok():
-                    raise
+        self.start()
 
     def _js(self, msg):
         with self.lock:
@@ -516,11 +503,6 @@ class Listener:
             time.sleep(0.02)
         return predicate()
 
-    def close(self):
-        self.executor.shutdown(timeout_sec=1.0)
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
-        self._thread.join(timeout=5.0)
 
 
 @pytest.fixture

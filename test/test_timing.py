@@ -13,20 +13,19 @@ import importlib.util
 import math
 import os
 import random
-import signal
-import subprocess
-import sys
-import threading
 import time
 from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from node_processes import start_node, stop_node
 
 from aitsm_control import timing
 from aitsm_control.core import load_params_file, make_controller
 from aitsm_control.core.functions import sig
+from aitsm_control.spinning import BackgroundNode
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / 'config'
@@ -242,61 +241,17 @@ def _domain():
     return random.SystemRandom().randint(1, 101)
 
 
-def _start(module, params_file, domain, namespace, log_path, extra=()):
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED='1')
-    env['PYTHONPATH'] = os.pathsep.join([str(REPO), env.get('PYTHONPATH', '')]).rstrip(
-        os.pathsep)
-    log = open(log_path, 'wb')  # noqa: SIM115 - closed by _stop
-    proc = subprocess.Popen(
-        [sys.executable, '-m', module, '--ros-args', '--params-file', str(params_file),
-         '-r', f'__ns:={namespace}', *extra],
-        cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT)
-    return proc, log
-
-
-def _stop(proc, log, timeout=15.0):
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-    log.close()
-    return proc.returncode
-
-
-class DiagnosticsListener:
+class DiagnosticsListener(BackgroundNode):
     """Collects ``diagnostics`` (arrival time, message) on a background thread."""
 
     def __init__(self, domain, namespace):
-        import rclpy
-        from diagnostic_msgs.msg import DiagnosticArray
-        from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.node import Node
-
         os.environ['ROS_DOMAIN_ID'] = str(domain)
-        self._rclpy = rclpy
-        self.context = Context()
-        rclpy.init(context=self.context, domain_id=domain)
-        self.node = Node('diag_listener', namespace=namespace, context=self.context)
+        super().__init__('diag_listener', namespace, domain)
         self.messages = []
-        self.node.create_subscription(DiagnosticArray, 'diagnostics',
-                                      lambda m: self.messages.append((time.monotonic(), m)),
-                                      10)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self):
-        while self.context.ok():
-            try:
-                self.executor.spin_once(timeout_sec=0.05)
-            except Exception:
-                if self.context.ok():
-                    raise
+        self.node.create_subscription(
+            DiagnosticArray, 'diagnostics',
+            lambda m: self.messages.append((time.monotonic(), m)), 10)
+        self.start()
 
     def timing(self):
         """(header stamp [s], {key: value}, level, message) of each 'loop timing' status."""
@@ -308,12 +263,6 @@ class DiagnosticsListener:
                     out.append((stamp, {kv.key: kv.value for kv in s.values}, s.level,
                                 s.message))
         return out
-
-    def close(self):
-        self.executor.shutdown(timeout_sec=1.0)
-        self.node.destroy_node()
-        self._rclpy.try_shutdown(context=self.context)
-        self._thread.join(timeout=5.0)
 
 
 #: Keys of the 'loop timing' status, as docs/performance.md lists them.
@@ -331,9 +280,9 @@ def test_diagnostics_at_1hz_with_either_executor_and_timer(tmp_path, executor, t
     ns = f'/tm{random.SystemRandom().getrandbits(40):010x}'
     listener = DiagnosticsListener(domain, ns)
     arg = ('-p', f'executor:={executor}')
-    sim = _start('aitsm_control.simulator_node', CONFIG / 'simulator.yaml', domain, ns,
+    sim = start_node('aitsm_control.simulator_node', CONFIG / 'simulator.yaml', domain, ns,
                  tmp_path / 'sim.log', arg)
-    ctl = _start('aitsm_control.controller_node', CONFIG / 'aitsm.yaml', domain, ns,
+    ctl = start_node('aitsm_control.controller_node', CONFIG / 'aitsm.yaml', domain, ns,
                  tmp_path / 'ctl.log', (*arg, '-p', f'timer:={timer}'))
     try:
         deadline = time.monotonic() + 40.0
@@ -343,7 +292,7 @@ def test_diagnostics_at_1hz_with_either_executor_and_timer(tmp_path, executor, t
                 break
             time.sleep(0.1)
     finally:
-        codes = (_stop(*ctl), _stop(*sim))
+        codes = (stop_node(*ctl), stop_node(*sim))
         listener.close()
     logs = {p.name: p.read_text(errors='replace') for p in tmp_path.glob('*.log')}
     assert codes == (0, 0), logs
@@ -377,12 +326,12 @@ def test_diagnostics_at_1hz_with_either_executor_and_timer(tmp_path, executor, t
     ('aitsm_control.controller_node', 'aitsm.yaml', 'loop_spin_us:=1000.0', 'loop_spin_us'),
 ])
 def test_bad_loop_parameters_are_refused(tmp_path, module, params, arg, phrase):
-    proc, log = _start(module, CONFIG / params, _domain(), '/tm_bad', tmp_path / 'x.log',
+    proc, log = start_node(module, CONFIG / params, _domain(), '/tm_bad', tmp_path / 'x.log',
                        ('-p', arg))
     try:
         proc.wait(60.0)
     finally:
-        code = _stop(proc, log)
+        code = stop_node(proc, log)
     text = (tmp_path / 'x.log').read_text(errors='replace')
     assert code == 1, text
     assert arg.split(':=')[0] in text and phrase in text, text
