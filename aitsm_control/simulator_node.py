@@ -178,7 +178,8 @@ PARAMETERS: dict[str, ParamInfo] = {
         _P.PARAMETER_INTEGER, '-', 'assumed', 'seed of the measurement-noise generator'),
     'rate_hz': ParamInfo(
         _P.PARAMETER_DOUBLE, 'Hz', 'paper',
-        'simulation and joint_states rate: one timer callback = one tick (1 ms sampling)'),
+        'simulation and joint_states rate: one plant tick and one sample per period, kept '
+        'with the clock (1 ms sampling)'),
     'hold_until_first_command': ParamInfo(
         _P.PARAMETER_BOOL, '-', 'node',
         'true: hold the arm still at its static equilibrium until the first valid '
