@@ -587,12 +587,8 @@ class ControllerNode(Node):
             self._stamps.forget()  # a restarted driver's clock may start over
             if self._warn_fault.ready():
                 self.get_logger().error(
-                    f'no valid JointState for {wd.detection_age * 1e3:.1f} ms (state_timeout '
-                    f'{wd.timeout * 1e3:g} ms, checked {wd.check_gap * 1e3:.1f} ms after the '
-                    'last check in time' + (', after a late tick' if wd.trip_deferred else '')
-                    + '): commanding '
-                    f'zero effort every tick until joint_states is back (timeout {wd.trips} '
-                    'since start)')
+                    wd.trip_text('JointState', 'state_timeout') + ': commanding zero effort '
+                    f'every tick until joint_states is back (timeout {wd.trips} since start)')
         elif event == 'recovered':
             self._recovered = True  # the tick restarts the law
             if self._warn_recover.ready():
@@ -755,7 +751,6 @@ class ControllerNode(Node):
         self._period_ns = int(round(dt * 1e9))
         self._prev_stamp_ns = 0        # stamp of the sample the law stepped with last
         self._steps_on_sample = 0      # law steps taken with that sample
-        self._gaps = 0                 # new samples that came after missed ones
         self._samples_missed = 0       # driver samples the law did not step with
         self._late_warned = 0          # late ticks already reported in a warning
         self._worst_period = 0.0       # longest late period since the last warning
@@ -816,9 +811,7 @@ class ControllerNode(Node):
                                        self._steps_on_sample)
         self._prev_stamp_ns = ns
         self._steps_on_sample = 1
-        if missed:
-            self._gaps += 1
-            self._samples_missed += missed
+        self._samples_missed += missed
 
     def _timing_diagnostics(self):
         """Diagnostics provider: loop timing over the last second.

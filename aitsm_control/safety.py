@@ -167,6 +167,17 @@ class Watchdog:
                 return RECOVERED
         return None
 
+    def trip_text(self, what, timeout_name):
+        """The last trip, for a log line: ``no valid <what> for X ms (<timeout_name> T ms,
+        checked G ms after the last check in time[, after a late tick])``.
+
+        The wording both nodes log (``bench/fault_injection.py`` reads X from it).
+        """
+        late = ', after a late tick' if self.trip_deferred else ''
+        return (f'no valid {what} for {self.detection_age * 1e3:.1f} ms ({timeout_name} '
+                f'{self.timeout * 1e3:g} ms, checked {self.check_gap * 1e3:.1f} ms after the '
+                f'last check in time{late})')
+
 
 class StampOrder:
     """Stamps of a stream must strictly increase.

@@ -710,12 +710,9 @@ class SimulatorNode(Node):
         if event == 'tripped':
             self.stats.command_timeouts += 1
             self.get_logger().error(
-                f'no valid command for {w.detection_age * 1e3:.1f} ms (command_timeout '
-                f'{w.timeout * 1e3:g} ms, checked {w.check_gap * 1e3:.1f} ms after the last '
-                'check in time' + (', after a late tick' if w.trip_deferred else '')
-                + '): applying zero '
-                f'torque until commands return (timeout {self.stats.command_timeouts} since '
-                'start)', throttle_duration_sec=WARN_THROTTLE_S)
+                w.trip_text('command', 'command_timeout') + ': applying zero torque until '
+                f'commands return (timeout {self.stats.command_timeouts} since start)',
+                throttle_duration_sec=WARN_THROTTLE_S)
         elif event == 'recovered':
             self.get_logger().warning(
                 f'commands back after {w.last_fault_duration * 1e3:.0f} ms: applying them',

@@ -40,6 +40,9 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / 'config'
+sys.path.insert(0, str(REPO))
+
+from aitsm_control.spinning import BackgroundNode  # noqa: E402
 
 FLOODER = r"""
 import sys, time, rclpy
@@ -121,23 +124,16 @@ def _interrupt(proc, timeout=15.0):
     return proc.returncode
 
 
-class Monitor:
+class Monitor(BackgroundNode):
     """Counts controller/state and diagnostics per second; calls controller/reset."""
 
     def __init__(self, domain, ns):
-        import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
-        from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.node import Node
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         from std_msgs.msg import Float64MultiArray
         from std_srvs.srv import Trigger
 
-        self._rclpy = rclpy
-        self.context = Context()
-        rclpy.init(args=[], context=self.context, domain_id=domain)
-        self.node = Node('monitor', namespace=ns, context=self.context)
+        super().__init__('monitor', ns, domain)
         self.states, self.diags = [], []
         be = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
         self.node.create_subscription(Float64MultiArray, 'controller/state',
@@ -148,18 +144,7 @@ class Monitor:
                                       raw=True)
         self.reset = self.node.create_client(Trigger, 'controller/reset')
         self._trigger = Trigger
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self):
-        while self.context.ok():
-            try:
-                self.executor.spin_once(timeout_sec=0.05)
-            except Exception:
-                if self.context.ok():
-                    raise
+        self.start()
 
     def call_reset(self, timeout=2.0):
         if not self.reset.wait_for_service(timeout_sec=timeout):
@@ -172,12 +157,6 @@ class Monitor:
 
     def per_second(self, stamps, t0, t1):
         return [sum(a <= t < a + 1.0 for t in stamps) for a in _seconds(t0, t1)]
-
-    def close(self):
-        self.executor.shutdown(timeout_sec=1.0)
-        self.node.destroy_node()
-        self._rclpy.try_shutdown(context=self.context)
-        self._thread.join(timeout=5.0)
 
 
 def _seconds(t0, t1):

@@ -28,7 +28,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from node_processes import start_node, stop_node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
@@ -36,6 +35,7 @@ from std_msgs.msg import Float64MultiArray
 
 from aitsm_control.spinning import BackgroundNode
 from aitsm_control.state_layout import decode_state
+from aitsm_control.trial_nodes import RunProcesses
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / 'config'
@@ -45,6 +45,7 @@ RUN_S = 10.0
 TRACKING_WINDOW_S = (3.0, RUN_S)
 TRACKING_BOUND_DEG = 5.0
 START_TIMEOUT = 30.0
+STOP_S = 15.0  # SIGINT, then SIGKILL after this [s]
 
 pytestmark = pytest.mark.slow
 
@@ -81,18 +82,19 @@ def run_loop(tmp_path, kind, controller_args=()):
     domain = random.SystemRandom().randint(1, 101)
     namespace = f'/loop{random.SystemRandom().getrandbits(40):010x}'
     listener = Listener(domain, namespace)
-    sim = start_node('aitsm_control.simulator_node', CONFIG / 'simulator.yaml', domain,
-                 namespace, tmp_path / 'simulator.log')
-    ctl = start_node('aitsm_control.controller_node', CONFIG / f'{kind}.yaml', domain, namespace,
-                 tmp_path / 'controller.log', controller_args)
+    procs = RunProcesses(namespace, domain, tmp_path)
+    procs.start('simulator', 'aitsm_control.simulator_node',
+                ['--params-file', str(CONFIG / 'simulator.yaml')])
+    procs.start('controller', 'aitsm_control.controller_node',
+                ['--params-file', str(CONFIG / f'{kind}.yaml'), *controller_args])
     try:
         deadline = time.monotonic() + START_TIMEOUT + 3 * RUN_S
         while listener.last_t() < RUN_S and time.monotonic() < deadline:
-            if sim[0].poll() is not None or ctl[0].poll() is not None:
+            if procs.dead():
                 break
             time.sleep(0.1)
     finally:
-        codes = (stop_node(*ctl), stop_node(*sim))
+        codes = (procs.stop('controller', STOP_S), procs.stop('simulator', STOP_S))
         listener.close()
     logs = {name: (tmp_path / f'{name}.log').read_text(errors='replace')
             for name in ('simulator', 'controller')}

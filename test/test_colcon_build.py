@@ -8,7 +8,6 @@ developer's) are built; neither needs PYTHONPATH set by hand.
 """
 
 import os
-import random
 import shutil
 import signal
 import subprocess
@@ -108,15 +107,6 @@ def ws(tmp_path_factory):
 @pytest.fixture(scope='module')
 def ws_symlink(tmp_path_factory):
     return build(tmp_path_factory.mktemp('ws_symlink'), '--symlink-install')
-
-
-@pytest.fixture
-def domain(monkeypatch):
-    """A random ROS_DOMAIN_ID for this test, also set in this process."""
-    d = random.randint(1, 200)
-    monkeypatch.setenv('ROS_DOMAIN_ID', str(d))
-    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    return d
 
 
 class Probe:

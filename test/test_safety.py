@@ -38,6 +38,9 @@ class TestWatchdog:
         for k in range(100):                # every later tick is still faulted
             assert w.check(1.011 + k * DT) is None
             assert w.faulted
+        assert w.trip_text('JointState', 'state_timeout') == (
+            'no valid JointState for 10.1 ms (state_timeout 10 ms, checked 0.2 ms after the '
+            'last check in time)')
         assert w.trips == 1
 
     def test_recovers_at_the_first_message_without_a_recovery_time(self):

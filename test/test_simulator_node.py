@@ -3,7 +3,6 @@ real subprocesses over DDS (each test in its own ROS_DOMAIN_ID) for the driver c
 
 import math
 import os
-import random
 import signal
 import subprocess
 import sys
@@ -53,15 +52,6 @@ def ros_env(domain):
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     env['PYTHONUNBUFFERED'] = '1'
     return env
-
-
-@pytest.fixture
-def domain(monkeypatch):
-    """A random ROS_DOMAIN_ID for this test, also set in this process."""
-    d = random.randint(1, 200)
-    monkeypatch.setenv('ROS_DOMAIN_ID', str(d))
-    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    return d
 
 
 class Sim:

@@ -20,16 +20,17 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
-from node_processes import start_node, stop_node
 
 from aitsm_control import timing
 from aitsm_control.core import load_params_file, make_controller
 from aitsm_control.core.functions import sig
 from aitsm_control.spinning import BackgroundNode
+from aitsm_control.trial_nodes import RunProcesses
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / 'config'
 DT = 1e-3
+STOP_S = 15.0  # SIGINT, then SIGKILL after this [s]
 
 
 # ============================================================ statistics
@@ -203,7 +204,7 @@ def test_bridge_does_nothing_without_a_gap_or_before_the_first_step():
 def _node_like(law):
     """The attributes ControllerNode._count_missed_samples uses, without ROS."""
     return SimpleNamespace(_law=law, _period_ns=1_000_000, _prev_stamp_ns=0,
-                           _steps_on_sample=0, _gaps=0, _samples_missed=0)
+                           _steps_on_sample=0, _samples_missed=0)
 
 
 def _stamp(k):
@@ -219,7 +220,7 @@ def test_node_counts_missed_samples_by_stamps_and_leaves_the_history_alone():
     # samples used: 0, 1, 1 again (a stale tick), 3 (no gap: the stale step filled 2), 6
     for k in (0, 1, 1, 3, 6, 7):
         ControllerNode._count_missed_samples(fake, _stamp(k))
-    assert (fake._gaps, fake._samples_missed) == (1, 2)   # 4 and 5 were missed
+    assert fake._samples_missed == 2      # 4 and 5 were missed
     assert calls == []                    # hold: the law's history is not touched
 
 
@@ -280,19 +281,20 @@ def test_diagnostics_at_1hz_with_either_executor_and_timer(tmp_path, executor, t
     ns = f'/tm{random.SystemRandom().getrandbits(40):010x}'
     listener = DiagnosticsListener(domain, ns)
     arg = ('-p', f'executor:={executor}')
-    sim = start_node('aitsm_control.simulator_node', CONFIG / 'simulator.yaml', domain, ns,
-                 tmp_path / 'sim.log', arg)
-    ctl = start_node('aitsm_control.controller_node', CONFIG / 'aitsm.yaml', domain, ns,
-                 tmp_path / 'ctl.log', (*arg, '-p', f'timer:={timer}'))
+    procs = RunProcesses(ns, domain, tmp_path)
+    procs.start('sim', 'aitsm_control.simulator_node',
+                ['--params-file', str(CONFIG / 'simulator.yaml'), *arg])
+    procs.start('ctl', 'aitsm_control.controller_node',
+                ['--params-file', str(CONFIG / 'aitsm.yaml'), *arg, '-p', f'timer:={timer}'])
     try:
         deadline = time.monotonic() + 40.0
         while time.monotonic() < deadline:
             running = [v for _, v, _, _ in listener.timing() if int(v['ticks_total']) > 0]
-            if len(running) >= 5 or sim[0].poll() is not None or ctl[0].poll() is not None:
+            if len(running) >= 5 or procs.dead():
                 break
             time.sleep(0.1)
     finally:
-        codes = (stop_node(*ctl), stop_node(*sim))
+        codes = (procs.stop('ctl', STOP_S), procs.stop('sim', STOP_S))
         listener.close()
     logs = {p.name: p.read_text(errors='replace') for p in tmp_path.glob('*.log')}
     assert codes == (0, 0), logs
@@ -326,12 +328,12 @@ def test_diagnostics_at_1hz_with_either_executor_and_timer(tmp_path, executor, t
     ('aitsm_control.controller_node', 'aitsm.yaml', 'loop_spin_us:=1000.0', 'loop_spin_us'),
 ])
 def test_bad_loop_parameters_are_refused(tmp_path, module, params, arg, phrase):
-    proc, log = start_node(module, CONFIG / params, _domain(), '/tm_bad', tmp_path / 'x.log',
-                       ('-p', arg))
+    procs = RunProcesses('/tm_bad', _domain(), tmp_path)
+    proc = procs.start('x', module, ['--params-file', str(CONFIG / params), '-p', arg])
     try:
-        proc.wait(60.0)
+        proc.popen.wait(60.0)
     finally:
-        code = stop_node(proc, log)
+        code = procs.stop('x', STOP_S)
     text = (tmp_path / 'x.log').read_text(errors='replace')
     assert code == 1, text
     assert arg.split(':=')[0] in text and phrase in text, text
