@@ -27,6 +27,7 @@ from aitsm_control.params_file import load_params_file
 from aitsm_control.plant import ArmParams, FlexibleJointArm
 from aitsm_control.qos import publisher_qos
 from aitsm_control.simulator_node import (
+    MAX_CATCH_UP_TICKS,
     PARAMETERS,
     SimulatorConfigError,
     SimulatorNode,
@@ -324,6 +325,23 @@ def test_the_plant_keeps_up_with_the_clock_and_stamps_its_ticks(node):
     n._on_timer()                                       # right after: nothing due yet
     assert len(stamps) == n.arm.tick
     assert set(np.diff(stamps)) == {1_000_000}          # whole periods, no gap
+
+
+def test_a_long_stall_is_replayed_only_up_to_the_cap(node):
+    """Beyond MAX_CATCH_UP_TICKS the arm is frozen over the stall, the ticks skipped and
+    counted; the stamps jump by the skipped time, so the gap is visible to the reader."""
+    n = node(hold_until_first_command=False)
+    stamps = []
+    n._pub = SimpleNamespace(publish=lambda m: stamps.append(
+        m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec))
+    n._on_timer()
+    time.sleep((MAX_CATCH_UP_TICKS + 15) * 1e-3)        # a stall longer than the cap
+    n._on_timer()
+    assert n.arm.tick == 1 + MAX_CATCH_UP_TICKS and len(stamps) == n.arm.tick
+    assert n.stats.skipped_ticks >= 14
+    assert n._plant_ticks == n.arm.tick + n.stats.skipped_ticks
+    gaps = np.diff(stamps) // 1_000_000
+    assert gaps[0] == 1 + n.stats.skipped_ticks and set(gaps[1:]) == {1}
 
 
 # ---------------------------------------------------------------------- over DDS
