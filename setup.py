@@ -23,11 +23,11 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
-            'controller = aitsm_control.controller_node:main',
-            'simulator = aitsm_control.simulator_node:main',
-            'trial = aitsm_control.trial:main',
-            'recorder = aitsm_control.recorder_node:main',
-            'report = aitsm_control.report_cli:main',
+            'controller = aitsm_control.nodes.controller:main',
+            'simulator = aitsm_control.nodes.simulator:main',
+            'trial = aitsm_control.trials.trial:main',
+            'recorder = aitsm_control.nodes.recorder:main',
+            'report = aitsm_control.trials.report_cli:main',
         ],
     },
 )

@@ -32,10 +32,10 @@ except ModuleNotFoundError:  # run from a source checkout without installing
 
 from aitsm_control.core import SPECS, load_params_file, make_controller  # noqa: E402
 from aitsm_control.core.gains import PER_JOINT  # noqa: E402
-from aitsm_control.offline import run_matrix  # noqa: E402
 from aitsm_control.plant import load_simulator_params  # noqa: E402
-from aitsm_control.scenarios import PAPER_MATRIX  # noqa: E402
-from aitsm_control.trial import find_config_file  # noqa: E402
+from aitsm_control.trials.offline import run_matrix  # noqa: E402
+from aitsm_control.trials.scenarios import PAPER_MATRIX  # noqa: E402
+from aitsm_control.trials.trial import find_config_file  # noqa: E402
 
 DT = 0.001
 WARM_UP_STEPS = 2000

@@ -42,7 +42,7 @@ import rclpy  # noqa: E402
 from builtin_interfaces.msg import Time  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
-from aitsm_control.controller_node import ControllerNode  # noqa: E402
+from aitsm_control.nodes.controller import ControllerNode  # noqa: E402
 
 WARM_UP = 2000
 
@@ -165,7 +165,7 @@ def run(kind, n, readers=False):
         pub, msg = node._state_pub, node._state_msg
         results['state publish'] = _stats(_time_loop(lambda: pub.publish(msg), n))
         if hasattr(law, 'diagnostic_array'):  # the rows the state message copies, in place
-            from aitsm_control.controller_node import _LAW_DIAG_ROWS, _STATE_DIAG_ROWS
+            from aitsm_control.nodes.controller import _LAW_DIAG_ROWS, _STATE_DIAG_ROWS
 
             buf, diag = node._state_buf, law.diagnostic_array()
 

@@ -42,7 +42,7 @@ REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / 'config'
 sys.path.insert(0, str(REPO))
 
-from aitsm_control.spinning import BackgroundNode  # noqa: E402
+from aitsm_control.ros.spinning import BackgroundNode  # noqa: E402
 
 FLOODER = r"""
 import sys, time, rclpy
@@ -178,7 +178,7 @@ def case_flood(seconds, reliability, logdir):
     if reliability == 'reliable':
         extra += ['-p', f'qos_overrides.{ns}/joint_states.subscription.reliability:=reliable']
     log = open(logdir / f'flood_{reliability}_controller.log', 'wb')  # noqa: SIM115
-    ctl = _node('aitsm_control.controller_node', 'aitsm.yaml', domain, ns, log, extra)
+    ctl = _node('aitsm_control.nodes.controller', 'aitsm.yaml', domain, ns, log, extra)
     flood = subprocess.Popen([sys.executable, '-c', FLOODER, ns, 'joint_states', reliability,
                               str(seconds + 5)], env=_env(domain), stdout=subprocess.PIPE,
                              stderr=subprocess.STDOUT, text=True)
@@ -254,9 +254,9 @@ def case_publisher_killed(seconds, logdir, executor='events'):
     mon = Monitor(domain, ns)
     slog = open(logdir / f'killed_{executor}_simulator.log', 'wb')  # noqa: SIM115
     clog = open(logdir / f'killed_{executor}_controller.log', 'wb')  # noqa: SIM115
-    sim = _node('aitsm_control.simulator_node', 'simulator.yaml', domain, ns, slog,
+    sim = _node('aitsm_control.nodes.simulator', 'simulator.yaml', domain, ns, slog,
                 ('-p', f'executor:={executor}'))
-    ctl = _node('aitsm_control.controller_node', 'aitsm.yaml', domain, ns, clog,
+    ctl = _node('aitsm_control.nodes.controller', 'aitsm.yaml', domain, ns, clog,
                 ('-p', f'executor:={executor}'))
     try:
         deadline = time.monotonic() + 40

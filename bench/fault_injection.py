@@ -74,9 +74,10 @@ from rclpy.serialization import deserialize_message  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 
-from aitsm_control import bag_io, state_layout  # noqa: E402
-from aitsm_control.qos import publisher_qos  # noqa: E402
-from aitsm_control.spinning import BackgroundNode  # noqa: E402
+from aitsm_control.control import state_layout  # noqa: E402
+from aitsm_control.recording import bag_io  # noqa: E402
+from aitsm_control.ros.qos import publisher_qos  # noqa: E402
+from aitsm_control.ros.spinning import BackgroundNode  # noqa: E402
 
 CONFIG = REPO / 'config'
 JOINTS = ('joint1', 'joint2')
@@ -239,7 +240,7 @@ def run(out_dir, settle):
     logs = Path(out_dir)
     bag = logs / 'bag'
     ros = ['--ros-args', '-r', f'__ns:={ns}']
-    recorder = Proc('recorder', ['-m', 'aitsm_control.recorder_node', str(bag), *ros],
+    recorder = Proc('recorder', ['-m', 'aitsm_control.nodes.recorder', str(bag), *ros],
                     domain, logs)
     time.sleep(1.0)
     inj = Injector(domain, ns)
@@ -248,10 +249,10 @@ def run(out_dir, settle):
     def start(kind):
         counter[kind] += 1
         if kind == 'simulator':
-            argv = ['-m', 'aitsm_control.simulator_node', *ros, '--params-file',
+            argv = ['-m', 'aitsm_control.nodes.simulator', *ros, '--params-file',
                     str(CONFIG / 'simulator.yaml')]
         else:
-            argv = ['-m', 'aitsm_control.controller_node', *ros, '--params-file',
+            argv = ['-m', 'aitsm_control.nodes.controller', *ros, '--params-file',
                     str(CONFIG / 'aitsm.yaml')]
         return Proc(f'{kind}{counter[kind]}', argv, domain, logs)
 

@@ -33,10 +33,10 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from aitsm_control.core import make_controller  # noqa: E402
+from aitsm_control.nodes.simulator import MAX_CATCH_UP_TICKS  # noqa: E402
 from aitsm_control.plant import FlexibleJointArm, load_simulator_params  # noqa: E402
-from aitsm_control.scenarios import RunSpec  # noqa: E402
-from aitsm_control.simulator_node import MAX_CATCH_UP_TICKS  # noqa: E402
-from aitsm_control.trial import load_controller_params  # noqa: E402
+from aitsm_control.trials.scenarios import RunSpec  # noqa: E402
+from aitsm_control.trials.trial import load_controller_params  # noqa: E402
 
 PROBABILITIES = (0.0, 0.005, 0.02, 0.05)
 STALLS_MS = (50, 100, 200)

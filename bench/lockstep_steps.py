@@ -23,9 +23,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from aitsm_control import trial_nodes  # noqa: E402
-from aitsm_control.scenarios import RunSpec  # noqa: E402
-from aitsm_control.trial import find_config_file  # noqa: E402
+from aitsm_control.trials import trial_nodes  # noqa: E402
+from aitsm_control.trials.scenarios import RunSpec  # noqa: E402
+from aitsm_control.trials.trial import find_config_file  # noqa: E402
 
 
 def main(argv=None):

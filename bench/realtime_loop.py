@@ -62,8 +62,8 @@ from rclpy.serialization import deserialize_message  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 
-from aitsm_control.state_layout import parse_labels  # noqa: E402
-from aitsm_control.timing import percentile, summarize  # noqa: E402
+from aitsm_control.control.state_layout import parse_labels  # noqa: E402
+from aitsm_control.control.timing import percentile, summarize  # noqa: E402
 
 CONFIG = REPO / 'config'
 NOMINAL = 1e-3
@@ -278,9 +278,9 @@ def run(args):
     if args.rt_priority:  # the probe too, or its readers lag behind the nodes it measures
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.rt_priority))
     probe = Probe(domain, namespace, light=args.light)
-    sim = _start('aitsm_control.simulator_node', CONFIG / 'simulator.yaml', domain, namespace,
+    sim = _start('aitsm_control.nodes.simulator', CONFIG / 'simulator.yaml', domain, namespace,
                  logdir / 'simulator.log', sim_extra, args.env, args.rt_priority)
-    ctl = _start('aitsm_control.controller_node', CONFIG / f'{args.kind}.yaml', domain,
+    ctl = _start('aitsm_control.nodes.controller', CONFIG / f'{args.kind}.yaml', domain,
                  namespace, logdir / 'controller.log', ctl_extra, args.env, args.rt_priority)
     hog = None
     result = None

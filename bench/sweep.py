@@ -6,7 +6,7 @@ Usage::
 
 Draws ``--trials`` gain sets around the shipped ones (``config/<kind>.yaml``; k1, rho1,
 rho3-scale k3 and m_bar each scaled by a factor in [0.5, 2], log-uniform, seeded), runs
-each as one offline trial (``aitsm_control.offline.run_matrix`` with one parameter set per
+each as one offline trial (``aitsm_control.trials.offline.run_matrix`` with one parameter set per
 run, ``jobs`` worker processes, default every core) of ``--seconds`` simulated seconds at
 1 kHz (a T = 20 s sinusoid), and prints:
 
@@ -33,10 +33,10 @@ if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
 from aitsm_control.core import load_params_file  # noqa: E402
-from aitsm_control.offline import default_jobs, run_matrix  # noqa: E402
 from aitsm_control.plant import load_simulator_params  # noqa: E402
-from aitsm_control.scenarios import RunSpec  # noqa: E402
-from aitsm_control.trial import find_config_file  # noqa: E402
+from aitsm_control.trials.offline import default_jobs, run_matrix  # noqa: E402
+from aitsm_control.trials.scenarios import RunSpec  # noqa: E402
+from aitsm_control.trials.trial import find_config_file  # noqa: E402
 
 SCALED = ('k1', 'rho1', 'k3', 'm_bar')
 

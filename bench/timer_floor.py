@@ -7,7 +7,7 @@ Usage::
 One process, one node, no subscriptions, no publishers: a tick that only reads
 ``time.perf_counter``. Compared, one after the other: an rclpy timer on the
 SingleThreadedExecutor, on the EventsExecutor, and the package's deadline loop
-(``aitsm_control.spinning.spin_with_deadlines``, ``timer: loop``) on the EventsExecutor;
+(``aitsm_control.ros.spinning.spin_with_deadlines``, ``timer: loop``) on the EventsExecutor;
 each with the kernel's default timer slack and with 1 ns. Prints rate, jitter p50 / p99 /
 p99.9 / max, late fraction (> 0.5 ms) and the CPU share of the process. Whatever the
 controller shows above these numbers is the cost of its own work and of DDS, not of the
@@ -32,7 +32,8 @@ import rclpy  # noqa: E402
 from rclpy.context import Context  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 
-from aitsm_control import spinning, timing  # noqa: E402
+from aitsm_control.control import timing  # noqa: E402
+from aitsm_control.ros import spinning  # noqa: E402
 
 DT = 1e-3
 

@@ -1,6 +1,6 @@
 """The controller alone, for a real arm: its driver publishes joint_states and takes
 joint_commands (see docs/driver_contract.md; check it first with
-``python -m aitsm_control.conformance``).
+``python -m aitsm_control.trials.conformance``).
 
     ros2 launch aitsm_control controller.launch.py
     ros2 launch aitsm_control controller.launch.py controller_config:=itsm.yaml

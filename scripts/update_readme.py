@@ -17,8 +17,8 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from aitsm_control.report import paper_tables_markdown  # noqa: E402
-from aitsm_control.ros_params import parameter_table_markdown  # noqa: E402
+from aitsm_control.ros.parameters import parameter_table_markdown  # noqa: E402
+from aitsm_control.trials.report import paper_tables_markdown  # noqa: E402
 
 README = REPO / 'README.md'
 PARAMS_MARKERS = ('<!-- controller parameter table: aitsm -->',

@@ -33,9 +33,9 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from aitsm_control.spinning import BackgroundNode
-from aitsm_control.state_layout import decode_state
-from aitsm_control.trial_nodes import RunProcesses
+from aitsm_control.control.state_layout import decode_state
+from aitsm_control.ros.spinning import BackgroundNode
+from aitsm_control.trials.trial_nodes import RunProcesses
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / 'config'
@@ -83,9 +83,9 @@ def run_loop(tmp_path, kind, controller_args=()):
     namespace = f'/loop{random.SystemRandom().getrandbits(40):010x}'
     listener = Listener(domain, namespace)
     procs = RunProcesses(namespace, domain, tmp_path)
-    procs.start('simulator', 'aitsm_control.simulator_node',
+    procs.start('simulator', 'aitsm_control.nodes.simulator',
                 ['--params-file', str(CONFIG / 'simulator.yaml')])
-    procs.start('controller', 'aitsm_control.controller_node',
+    procs.start('controller', 'aitsm_control.nodes.controller',
                 ['--params-file', str(CONFIG / f'{kind}.yaml'), *controller_args])
     try:
         deadline = time.monotonic() + START_TIMEOUT + 3 * RUN_S

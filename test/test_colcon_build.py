@@ -20,7 +20,7 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
-from aitsm_control.conformance import JointStateCollector
+from aitsm_control.trials.conformance import JointStateCollector
 
 pytestmark = pytest.mark.slow
 

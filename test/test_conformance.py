@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from aitsm_control.conformance import FAIL, PASS, SKIP, Check, format_table, parse_args
+from aitsm_control.trials.conformance import FAIL, PASS, SKIP, Check, format_table, parse_args
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / 'config' / 'simulator.yaml'
@@ -79,13 +79,13 @@ class Background:
 
 
 def simulator(domain, tmp_path, *ros_args):
-    cmd = [sys.executable, '-m', 'aitsm_control.simulator_node', '--ros-args',
+    cmd = [sys.executable, '-m', 'aitsm_control.nodes.simulator', '--ros-args',
            '--params-file', str(CONFIG), *ros_args]
     return Background(cmd, ros_env(domain), tmp_path / 'simulator.log')
 
 
 def conformance(domain, *args, timeout=120):
-    cmd = [sys.executable, '-m', 'aitsm_control.conformance', *args]
+    cmd = [sys.executable, '-m', 'aitsm_control.trials.conformance', *args]
     r = subprocess.run(cmd, env=ros_env(domain), capture_output=True, text=True,
                        timeout=timeout, cwd=REPO)
     return r.returncode, r.stdout + r.stderr

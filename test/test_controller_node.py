@@ -1,7 +1,7 @@
 """The controller node over real DDS: a subprocess fed by a fake arm in the test process.
 
 Each process-level test (``@pytest.mark.slow``) starts ``python -m
-aitsm_control.controller_node --ros-args --params-file config/<kind>.yaml`` in a random
+aitsm_control.nodes.controller --ros-args --params-file config/<kind>.yaml`` in a random
 ROS_DOMAIN_ID and a random namespace of its own (``-r __ns:=/t<hex>``; all topic names are
 relative), so parallel runs on one machine do not hear each other even if their domain ids
 collide. The test process plays the
@@ -37,15 +37,16 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from aitsm_control import ros_params, state_layout
-from aitsm_control.core import SPECS, load_params_file
-from aitsm_control.joint_state_check import (
+from aitsm_control.control import state_layout
+from aitsm_control.control.joint_state_check import (
     JointStateRejected,
     JointStateSelector,
     trajectory_point,
 )
-from aitsm_control.qos import publisher_qos
-from aitsm_control.spinning import BackgroundNode
+from aitsm_control.core import SPECS, load_params_file
+from aitsm_control.ros import parameters as ros_params
+from aitsm_control.ros.qos import publisher_qos
+from aitsm_control.ros.spinning import BackgroundNode
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / 'config'
@@ -234,7 +235,7 @@ def wait_until(predicate, timeout, interval=0.02):
 
 
 class ControllerProcess:
-    """``python -m aitsm_control.controller_node`` with its output in a log file."""
+    """``python -m aitsm_control.nodes.controller`` with its output in a log file."""
 
     def __init__(self, domain_id, log_path, params_file='aitsm.yaml', extra_args=(),
                  namespace='/'):
@@ -247,7 +248,7 @@ class ControllerProcess:
         # state_timeout 1 s: the fake arm is a Python timer in this busy test process and
         # stalls for more than the default 10 ms now and then, which would trip the
         # watchdog (zero effort, law restarted); test_faults.py tests the watchdog.
-        self.cmd = [sys.executable, '-m', 'aitsm_control.controller_node', '--ros-args',
+        self.cmd = [sys.executable, '-m', 'aitsm_control.nodes.controller', '--ros-args',
                     '--params-file', str(CONFIG / params_file), '-r', f'__ns:={namespace}',
                     '-p', 'state_timeout:=1.0', *extra_args]
         self._log = open(self.log_path, 'wb')  # noqa: SIM115 - closed in stop()

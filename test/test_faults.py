@@ -33,10 +33,10 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from aitsm_control import safety, state_layout
-from aitsm_control.controller_node import ControllerNode
-from aitsm_control.simulator_node import SimulatorNode
-from aitsm_control.spinning import BackgroundNode
+from aitsm_control.control import safety, state_layout
+from aitsm_control.nodes.controller import ControllerNode
+from aitsm_control.nodes.simulator import SimulatorNode
+from aitsm_control.ros.spinning import BackgroundNode
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / 'config'
@@ -451,12 +451,12 @@ def _sec(stamp):
 
 
 def simulator(domain, ns, log, *args):
-    return Proc('aitsm_control.simulator_node', domain, ns, log, '--params-file',
+    return Proc('aitsm_control.nodes.simulator', domain, ns, log, '--params-file',
                 str(CONFIG / 'simulator.yaml'), *args)
 
 
 def controller(domain, ns, log, *args):
-    return Proc('aitsm_control.controller_node', domain, ns, log, '--params-file',
+    return Proc('aitsm_control.nodes.controller', domain, ns, log, '--params-file',
                 str(CONFIG / 'aitsm.yaml'), *args)
 
 
@@ -603,7 +603,7 @@ def test_a_diverging_simulation_stops_with_an_error_instead_of_publishing_it(tmp
 @pytest.mark.skipif(os.geteuid() != 0 or shutil.which('mount') is None,
                     reason='mounting a small tmpfs needs root')
 def test_recorder_on_a_full_disk_fails_clearly_and_leaves_a_readable_bag(tmp_path):
-    from aitsm_control import bag_io
+    from aitsm_control.recording import bag_io
 
     mnt = Path(tempfile.mkdtemp(prefix='fulldisk'))
     mounted = subprocess.run(['mount', '-t', 'tmpfs', '-o', 'size=2m', 'tmpfs', str(mnt)],
@@ -620,7 +620,7 @@ def test_recorder_on_a_full_disk_fails_clearly_and_leaves_a_readable_bag(tmp_pat
             depth=20000, reliability=ReliabilityPolicy.RELIABLE))
         bag = mnt / 'bag'
         rec = subprocess.Popen(
-            [sys.executable, '-m', 'aitsm_control.recorder_node', str(bag), '--ros-args',
+            [sys.executable, '-m', 'aitsm_control.nodes.recorder', str(bag), '--ros-args',
              '-p', 'topics:=[/filler]', '-p', "controller_node:=''"],
             cwd=REPO, env=_env(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
             text=True)

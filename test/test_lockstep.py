@@ -31,15 +31,15 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from aitsm_control import bag_io
-from aitsm_control.offline import run_offline
+from aitsm_control.nodes.simulator import SimulatorNode
 from aitsm_control.plant import load_simulator_params
-from aitsm_control.report import summarize_run
-from aitsm_control.scenarios import RunSpec
-from aitsm_control.simulator_node import SimulatorNode
-from aitsm_control.trial import find_config_file, load_controller_params
-from aitsm_control.trial import main as trial_main
-from aitsm_control.trial_nodes import domain_ids, run_matrix_nodes
+from aitsm_control.recording import bag_io
+from aitsm_control.trials.offline import run_offline
+from aitsm_control.trials.report import summarize_run
+from aitsm_control.trials.scenarios import RunSpec
+from aitsm_control.trials.trial import find_config_file, load_controller_params
+from aitsm_control.trials.trial import main as trial_main
+from aitsm_control.trials.trial_nodes import domain_ids, run_matrix_nodes
 
 SERIES = ('t', 'q', 'qd', 'tau', 'theta', 'k_hat', 'rho3_hat', 's')
 METRICS = ('rmse_deg', 'maxe_deg', 'effort_rms', 'chattering', 'saturation_fraction',
@@ -157,7 +157,7 @@ def test_lockstep_steps_once_per_matching_command_and_counts_misses(ros):
 
 def test_lockstep_parameters_are_checked(ros):
     ctx, made = ros
-    from aitsm_control.simulator_node import SimulatorConfigError
+    from aitsm_control.nodes.simulator import SimulatorConfigError
     with pytest.raises(SimulatorConfigError, match='lockstep_timeout_s'):
         SimulatorNode(context=ctx, parameter_overrides=[
             Parameter('lockstep', value=True), Parameter('lockstep_timeout_s', value=0.0)])

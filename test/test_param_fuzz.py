@@ -22,9 +22,9 @@ from hypothesis import strategies as st
 from rclpy.context import Context
 from rclpy.parameter import Parameter
 
-from aitsm_control import safety
-from aitsm_control.controller_node import ControllerNode
+from aitsm_control.control import safety
 from aitsm_control.core import SPECS
+from aitsm_control.nodes.controller import ControllerNode
 
 NAMES = sorted({s.name for s in SPECS['aitsm']} | {
     'reference_amplitude', 'reference_period', 'reference_offset', 'controller_type',

@@ -20,7 +20,7 @@ def _updater():
 
 
 def test_parameter_table_matches_the_spec_table():
-    from aitsm_control.ros_params import parameter_table_markdown
+    from aitsm_control.ros.parameters import parameter_table_markdown
 
     up = _updater()
     assert up.section(up.README.read_text(), up.PARAMS_MARKERS) == \
@@ -39,7 +39,7 @@ def test_quick_start_commands_are_the_ones_ci_runs():
 @pytest.mark.slow
 def test_results_section_matches_a_fresh_offline_trial(tmp_path):
     out = tmp_path / 'trial'
-    run = subprocess.run([sys.executable, '-m', 'aitsm_control.trial', '--mode', 'offline',
+    run = subprocess.run([sys.executable, '-m', 'aitsm_control.trials.trial', '--mode', 'offline',
                           '--out', str(out), '--no-plots'], cwd=REPO, capture_output=True,
                          text=True, timeout=900)
     assert run.returncode == 0, run.stderr

@@ -1,8 +1,8 @@
 """The recorder node end to end: a real recorder process, real DDS, real bags read back.
 
-Each test runs ``python -m aitsm_control.recorder_node`` in a subprocess on a ROS domain of
+Each test runs ``python -m aitsm_control.nodes.recorder`` in a subprocess on a ROS domain of
 its own, publishes from this process, stops the recorder with a signal and reads the bag with
-``rosbags`` and with ``aitsm_control.bag_io``.
+``rosbags`` and with ``aitsm_control.recording.bag_io``.
 """
 
 import os
@@ -34,7 +34,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from aitsm_control import bag_io, recorder_node
+from aitsm_control.nodes import recorder as recorder_node
+from aitsm_control.recording import bag_io
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -71,7 +72,7 @@ def ros_context(domain_id):
 
 
 class RecorderProcess:
-    """``python -m aitsm_control.recorder_node`` with its output collected line by line."""
+    """``python -m aitsm_control.nodes.recorder`` with its output collected line by line."""
 
     def __init__(self, domain_id, args, cwd=None):
         env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), PYTHONUNBUFFERED='1')
@@ -81,7 +82,7 @@ class RecorderProcess:
         # Line-buffered console output so lines can be waited for while it runs.
         env['RCUTILS_LOGGING_BUFFERED_STREAM'] = '0'
         self.process = subprocess.Popen(
-            [sys.executable, '-m', 'aitsm_control.recorder_node', *args],
+            [sys.executable, '-m', 'aitsm_control.nodes.recorder', *args],
             env=env,
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,

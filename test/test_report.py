@@ -7,7 +7,7 @@ import re
 import numpy as np
 import pytest
 
-from aitsm_control.report import (
+from aitsm_control.trials.report import (
     MISSING,
     PAPER_RESULTS,
     RunRecord,

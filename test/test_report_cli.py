@@ -3,7 +3,7 @@
 What is checked:
 
 - ``report`` on the bags a ``trial --mode lockstep`` wrote gives the trial's own numbers, to
-  the last digit (the same conversion, :mod:`aitsm_control.bag_runs`, makes both);
+  the last digit (the same conversion, :mod:`aitsm_control.trials.bag_runs`, makes both);
 - a bag like one ``ros2 bag record joint_states joint_commands controller/state
   controller/reference /parameter_events`` makes on a robot (no recorder snapshot: the
   controller's parameters only as the declarations on ``/parameter_events``, no simulator, a
@@ -25,9 +25,9 @@ from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
-from aitsm_control.bag_runs import BagRunError, run_from_bag
-from aitsm_control.report_cli import main as report_main
-from aitsm_control.trial import main as trial_main
+from aitsm_control.trials.bag_runs import BagRunError, run_from_bag
+from aitsm_control.trials.report_cli import main as report_main
+from aitsm_control.trials.trial import main as trial_main
 
 REPO = Path(__file__).resolve().parents[1]
 METRICS = ('rmse_deg', 'maxe_deg', 'effort_rms', 'chattering', 'saturation_fraction',
@@ -158,7 +158,7 @@ def test_a_bag_without_controller_state_is_refused_naming_the_topic(tmp_path):
             name=['joint1', 'joint2'], position=np.zeros(2), velocity=np.zeros(2),
             effort=np.zeros(2))
         writer.write(conn, 1, STORE.serialize_cdr(msg, 'sensor_msgs/msg/JointState'))
-    proc = subprocess.run([sys.executable, '-m', 'aitsm_control.report_cli', str(bag),
+    proc = subprocess.run([sys.executable, '-m', 'aitsm_control.trials.report_cli', str(bag),
                            '--out', str(tmp_path / 'r')], cwd=REPO, capture_output=True,
                           text=True, timeout=120)
     assert proc.returncode == 2
@@ -191,5 +191,5 @@ def test_a_bag_without_parameters_needs_the_law_and_period(trial_dir, tmp_path, 
     assert record.meta['controller'] == 'itsm'
     assert record.meta['sources']['controller'] == 'controller_parameters.yaml'
     trial = _runs(trial_dir)['two_itsm_T2']
-    from aitsm_control.report import summarize_run
+    from aitsm_control.trials.report import summarize_run
     assert summarize_run(record)['rmse_deg'] == trial['rmse_deg']

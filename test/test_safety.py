@@ -1,4 +1,4 @@
-"""The safety rules (``aitsm_control.safety``) and the core's ``record_applied``, ROS-free.
+"""The safety rules (``aitsm_control.control.safety``) and the core's ``record_applied``, ROS-free.
 
 The process-level behaviour (the controller's watchdog, the simulator's command timeout,
 kill -9 of either) is in ``test_faults.py``.
@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from aitsm_control import safety
+from aitsm_control.control import safety
 from aitsm_control.core import make_controller
 
 DT = 0.001
@@ -296,7 +296,7 @@ def test_record_applied_makes_tde_see_the_applied_torque(kind):
 def test_docs_hold_the_generated_safety_table():
     from pathlib import Path
 
-    from aitsm_control.ros_params import safety_table_markdown
+    from aitsm_control.ros.parameters import safety_table_markdown
 
     doc = (Path(__file__).resolve().parents[1] / 'docs' / 'safety.md').read_text()
     assert safety_table_markdown() in doc, 'paste ros_params.safety_table_markdown()'

@@ -22,17 +22,17 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from aitsm_control.conformance import JointStateCollector
-from aitsm_control.params_file import load_params_file
-from aitsm_control.plant import ArmParams, FlexibleJointArm
-from aitsm_control.qos import publisher_qos
-from aitsm_control.simulator_node import (
+from aitsm_control.core.params_file import load_params_file
+from aitsm_control.nodes.simulator import (
     MAX_CATCH_UP_TICKS,
     PARAMETERS,
     SimulatorConfigError,
     SimulatorNode,
     parameter_table_markdown,
 )
+from aitsm_control.plant import ArmParams, FlexibleJointArm
+from aitsm_control.ros.qos import publisher_qos
+from aitsm_control.trials.conformance import JointStateCollector
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / 'config' / 'simulator.yaml'
@@ -60,7 +60,7 @@ class Sim:
 
     def __init__(self, domain, tmp_path, *ros_args, params_file=CONFIG):
         self.log = tmp_path / f'simulator-{time.monotonic_ns()}.log'
-        cmd = [sys.executable, '-m', 'aitsm_control.simulator_node', '--ros-args']
+        cmd = [sys.executable, '-m', 'aitsm_control.nodes.simulator', '--ros-args']
         if params_file is not None:
             cmd += ['--params-file', str(params_file)]
         cmd += list(ros_args)
@@ -183,7 +183,7 @@ def test_docs_parameter_table_matches_the_config():
     body = doc[doc.index('\n', start) + 1:doc.index('<!-- end of parameter table -->')]
     assert body.strip() == parameter_table_markdown(values), (
         'docs/simulator.md is out of date; paste the output of '
-        'aitsm_control.simulator_node.parameter_table_markdown(<config values>)')
+        'aitsm_control.nodes.simulator.parameter_table_markdown(<config values>)')
 
 
 # ---------------------------------------------------------------------- in-process
@@ -478,7 +478,7 @@ def test_payload_set_live_through_the_parameter_service(domain, tmp_path):
 def test_bad_params_file_gives_a_clear_error(domain, tmp_path, text, code, words):
     bad = tmp_path / 'bad.yaml'
     bad.write_text(text)
-    cmd = [sys.executable, '-m', 'aitsm_control.simulator_node', '--ros-args',
+    cmd = [sys.executable, '-m', 'aitsm_control.nodes.simulator', '--ros-args',
            '--params-file', str(bad)]
     r = subprocess.run(cmd, env=ros_env(domain), capture_output=True, text=True, timeout=60,
                        cwd=REPO)

@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from aitsm_control.state_layout import (
+from aitsm_control.control.state_layout import (
     FIELD_INDEX,
     FIELD_UNITS,
     FIELDS,

@@ -1,7 +1,7 @@
 """Loop timing: the statistics module, the late-tick policy, ``diagnostics`` and the executor.
 
 The first part is ROS-free: percentiles and late / missed counting checked against values
-worked out by hand, :class:`~aitsm_control.timing.TickStats`, and the policy for ticks that
+worked out by hand, :class:`~aitsm_control.control.timing.TickStats`, and the policy for ticks that
 come late (the law keeps the nominal period and steps on the newest sample; samples it
 missed are counted, ``docs/performance.md``). The process tests
 (``@pytest.mark.slow``) run the simulator and the controller in a random ROS_DOMAIN_ID and
@@ -21,11 +21,11 @@ import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 
-from aitsm_control import timing
+from aitsm_control.control import timing
 from aitsm_control.core import load_params_file, make_controller
 from aitsm_control.core.functions import sig
-from aitsm_control.spinning import BackgroundNode
-from aitsm_control.trial_nodes import RunProcesses
+from aitsm_control.ros.spinning import BackgroundNode
+from aitsm_control.trials.trial_nodes import RunProcesses
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / 'config'
@@ -213,7 +213,7 @@ def _stamp(k):
 
 
 def test_node_counts_missed_samples_by_stamps_and_leaves_the_history_alone():
-    from aitsm_control.controller_node import ControllerNode
+    from aitsm_control.nodes.controller import ControllerNode
 
     calls = []
     fake = _node_like(SimpleNamespace(bridge_gap=lambda m, q, tau: calls.append(m)))
@@ -282,9 +282,9 @@ def test_diagnostics_at_1hz_with_either_executor_and_timer(tmp_path, executor, t
     listener = DiagnosticsListener(domain, ns)
     arg = ('-p', f'executor:={executor}')
     procs = RunProcesses(ns, domain, tmp_path)
-    procs.start('sim', 'aitsm_control.simulator_node',
+    procs.start('sim', 'aitsm_control.nodes.simulator',
                 ['--params-file', str(CONFIG / 'simulator.yaml'), *arg])
-    procs.start('ctl', 'aitsm_control.controller_node',
+    procs.start('ctl', 'aitsm_control.nodes.controller',
                 ['--params-file', str(CONFIG / 'aitsm.yaml'), *arg, '-p', f'timer:={timer}'])
     try:
         deadline = time.monotonic() + 40.0
@@ -322,10 +322,10 @@ def test_diagnostics_at_1hz_with_either_executor_and_timer(tmp_path, executor, t
 
 @pytest.mark.slow
 @pytest.mark.parametrize('module, params, arg, phrase', [
-    ('aitsm_control.controller_node', 'aitsm.yaml', 'executor:=multi', 'events, single'),
-    ('aitsm_control.simulator_node', 'simulator.yaml', 'executor:=multi', 'events, single'),
-    ('aitsm_control.controller_node', 'aitsm.yaml', 'timer:=fast', 'loop, ros'),
-    ('aitsm_control.controller_node', 'aitsm.yaml', 'loop_spin_us:=1000.0', 'loop_spin_us'),
+    ('aitsm_control.nodes.controller', 'aitsm.yaml', 'executor:=multi', 'events, single'),
+    ('aitsm_control.nodes.simulator', 'simulator.yaml', 'executor:=multi', 'events, single'),
+    ('aitsm_control.nodes.controller', 'aitsm.yaml', 'timer:=fast', 'loop, ros'),
+    ('aitsm_control.nodes.controller', 'aitsm.yaml', 'loop_spin_us:=1000.0', 'loop_spin_us'),
 ])
 def test_bad_loop_parameters_are_refused(tmp_path, module, params, arg, phrase):
     procs = RunProcesses('/tm_bad', _domain(), tmp_path)
@@ -351,7 +351,7 @@ class _FakeClock:
 def _run_deadlines(durations, event_every=None, n=8, spin=0.0, timeouts=None):
     """spin_with_deadlines on a fake clock: callbacks take durations[i] s; returns the
     times the callbacks started at."""
-    from aitsm_control import spinning
+    from aitsm_control.ros import spinning
 
     clock = _FakeClock()
     starts = []

@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 
 from aitsm_control.core import load_params_file, make_controller
-from aitsm_control.offline import run_matrix, run_offline
 from aitsm_control.plant import FlexibleJointArm, load_simulator_params
-from aitsm_control.report import summarize_run
-from aitsm_control.scenarios import PAPER_MATRIX, RunSpec, select_runs
-from aitsm_control.trial import find_config_file, load_controller_params, main
+from aitsm_control.trials.offline import run_matrix, run_offline
+from aitsm_control.trials.report import summarize_run
+from aitsm_control.trials.scenarios import PAPER_MATRIX, RunSpec, select_runs
+from aitsm_control.trials.trial import find_config_file, load_controller_params, main
 
 REPO = Path(__file__).resolve().parent.parent
 CONFIG = REPO / 'config'
@@ -277,7 +277,7 @@ def test_out_must_be_given(capsys):
 
 def _cli(*args):
     env = dict(os.environ, PYTHONPATH=str(REPO))
-    return subprocess.run([sys.executable, '-m', 'aitsm_control.trial', *args], cwd=REPO,
+    return subprocess.run([sys.executable, '-m', 'aitsm_control.trials.trial', *args], cwd=REPO,
                           env=env, capture_output=True, text=True, timeout=600)
 
 

@@ -4,7 +4,6 @@ Nothing here imports rclpy. The ROS node wraps :func:`make_controller` the way
 control_toolbox's ``PidROS`` wraps ``Pid``.
 """
 
-from ..params_file import load_params_file
 from .functions import lowpass_coefficient, sat, sig
 from .gains import (
     AITSM_SPECS,
@@ -18,6 +17,7 @@ from .gains import (
 )
 from .laws import CONTROLLER_CLASSES, AitsmController, ItsmController
 from .metrics import chattering_index, effort_rms, maxe_deg, rmse_deg, trial_metrics, window_mask
+from .params_file import load_params_file
 from .reference import SinusoidReference
 
 CONTROLLER_KINDS = tuple(CONTROLLER_CLASSES)

@@ -297,7 +297,7 @@ def load_simulator_params(path: str | os.PathLike) -> ArmParams:
         Unparsable YAML, missing ``simulator/ros__parameters``, or bad parameters; the
         message starts with the path.
     """
-    from ..params_file import load_params_file
+    from ..core.params_file import load_params_file
 
     params = load_params_file(path, 'simulator')
     try:

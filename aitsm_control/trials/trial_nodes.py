@@ -21,7 +21,7 @@ takes what it was delivered and closes the bag. A process that does not stop wit
 period gets SIGKILL. The bag is then checked to be complete (every tick, the simulator's
 final counters).
 
-Every number of a run is then read back from its bag by :func:`aitsm_control.bag_runs.
+Every number of a run is then read back from its bag by :func:`aitsm_control.trials.bag_runs.
 run_from_bag`; nothing the processes printed goes into the results, except that a lockstep
 run's final log line is kept as a cross-check of the counters recorded on ``diagnostics``.
 
@@ -39,8 +39,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from . import bag_io
-from .bag_runs import run_from_bag
+from aitsm_control.recording import bag_io
+from aitsm_control.trials.bag_runs import run_from_bag
 
 __all__ = ['NodeRunError', 'RunProcesses', 'STATE_RECORD_TOPICS', 'TRIAL_RECORD_TOPICS',
            'domain_ids', 'node_arguments', 'run_matrix_nodes', 'run_through_nodes']
@@ -105,7 +105,7 @@ def domain_ids(count, rng=None):
 
 
 def _package_root():
-    return Path(__file__).resolve().parent.parent
+    return Path(__file__).resolve().parents[2]
 
 
 @dataclass
@@ -275,9 +275,9 @@ def node_arguments(spec, mode, namespace, sim_params, controller_params, bag_dir
         # lockstep bag is checked tick by tick (_check_against_spec).
         rec += ['-p', 'executor:=events']
     return {
-        'simulator': ('aitsm_control.simulator_node', sim, ()),
-        'controller': ('aitsm_control.controller_node', ctl, ()),
-        'recorder': ('aitsm_control.recorder_node', rec, (str(bag_dir),)),
+        'simulator': ('aitsm_control.nodes.simulator', sim, ()),
+        'controller': ('aitsm_control.nodes.controller', ctl, ()),
+        'recorder': ('aitsm_control.nodes.recorder', rec, (str(bag_dir),)),
     }
 
 

@@ -14,7 +14,7 @@ This module never imports rclpy.
 
 Examples
 --------
->>> from aitsm_control.scenarios import PAPER_MATRIX, select_runs
+>>> from aitsm_control.trials.scenarios import PAPER_MATRIX, select_runs
 >>> len(PAPER_MATRIX)
 8
 >>> [r.name for r in select_runs(controllers=['aitsm'], periods=[20])]
@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .core import CONTROLLER_KINDS, SinusoidReference
+from aitsm_control.core import CONTROLLER_KINDS, SinusoidReference
 
 #: Reference amplitude per joint [deg] (an assumption: the paper does not state it).
 DEFAULT_AMPLITUDE_DEG = (30.0, 30.0)

@@ -1,7 +1,7 @@
 """Run records from rosbag2 recordings: the one place a bag becomes numbers.
 
 ``trial --mode lockstep|realtime`` and the ``report`` command both turn each recorded run
-into a :class:`~aitsm_control.report.RunRecord` with :func:`run_from_bag`, so the report of
+into a :class:`~aitsm_control.trials.report.RunRecord` with :func:`run_from_bag`, so the report of
 a trial and ``report`` on its bags give the same numbers. It works on any bag with the
 controller's topics, whoever recorded it: the package's ``recorder``, or ``ros2 bag record``
 on a robot.
@@ -9,7 +9,7 @@ on a robot.
 What is read, for a controller in namespace ``NS`` (found from the topic names):
 
 - ``NS/controller/state`` (required): every tick's t, stamp, qd, q, tau, theta, k_hat,
-  rho3_hat, s and the timing rows (``aitsm_control.state_layout``). If ``t`` restarts (a
+  rho3_hat, s and the timing rows (``aitsm_control.control.state_layout``). If ``t`` restarts (a
   ``controller/reset``), the last stretch is the run.
 - the parameters of ``NS/controller`` (the recorder's snapshot, or the declarations and
   changes in ``/parameter_events``; else a ``controller_parameters.yaml`` written by
@@ -32,10 +32,10 @@ from pathlib import Path
 
 import numpy as np
 
-from . import bag_io
-from .params_file import load_params_file
-from .report import RunRecord
-from .state_layout import decode_state, parse_labels
+from aitsm_control.control.state_layout import decode_state, parse_labels
+from aitsm_control.core.params_file import load_params_file
+from aitsm_control.recording import bag_io
+from aitsm_control.trials.report import RunRecord
 
 __all__ = ['BagRunError', 'LOCKSTEP_STATUS', 'find_namespace', 'run_from_bag',
            'timing_statistics']

@@ -7,7 +7,7 @@ Usage::
 
 Each argument is a rosbag2 bag (a directory with ``metadata.yaml``) or a directory holding
 bags (searched recursively, e.g. ``trial --mode lockstep``'s ``DIR/bags``). Every bag is one
-run, read with :func:`aitsm_control.bag_runs.run_from_bag`: the controller's
+run, read with :func:`aitsm_control.trials.bag_runs.run_from_bag`: the controller's
 ``controller/state`` gives the series, the recorded parameters the law
 (``controller_type``), the period (``reference_period``) and, from the simulator's recorded
 parameters, the payload. The flags replace what a bag says, for every bag given (a robot's
@@ -27,17 +27,17 @@ Examples
 
     report /tmp/trial/bags                                 # every run of a trial
     report trial_01 --payload 0.5                          # a robot's bag (ros2 bag record)
-    python -m aitsm_control.report_cli bags/one_aitsm_T40 --out /tmp/r
+    python -m aitsm_control.trials.report_cli bags/one_aitsm_T40 --out /tmp/r
 """
 
 import argparse
 import sys
 from pathlib import Path
 
-from . import bag_io
-from .bag_runs import BagRunError, run_from_bag
-from .core import CONTROLLER_KINDS
-from .report import paper_tables_markdown, run_timing_lines, write_report
+from aitsm_control.core import CONTROLLER_KINDS
+from aitsm_control.recording import bag_io
+from aitsm_control.trials.bag_runs import BagRunError, run_from_bag
+from aitsm_control.trials.report import paper_tables_markdown, run_timing_lines, write_report
 
 __all__ = ['find_bags', 'main']
 

@@ -33,7 +33,7 @@ Parameters are those of ``config/simulator.yaml`` (see ``docs/simulator.md``) pl
 it takes effect at the next tick. Everything else is read-only.
 
 Run: ``ros2 run aitsm_control simulator --ros-args --params-file config/simulator.yaml``
-or ``python -m aitsm_control.simulator_node --ros-args --params-file config/simulator.yaml``.
+or ``python -m aitsm_control.nodes.simulator --ros-args --params-file config/simulator.yaml``.
 """
 
 from __future__ import annotations
@@ -59,11 +59,12 @@ from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from aitsm_control import safety, spinning
-from aitsm_control.lockstep import LockstepDriver, StartGate, lockstep_command_qos
+from aitsm_control.control import safety
 from aitsm_control.plant import ArmParams, FlexibleJointArm
-from aitsm_control.qos import command_qos, overriding_options, publisher_qos
-from aitsm_control.ros_params import coerce_to_double
+from aitsm_control.ros import spinning
+from aitsm_control.ros.lockstep import LockstepDriver, StartGate, lockstep_command_qos
+from aitsm_control.ros.parameters import coerce_to_double
+from aitsm_control.ros.qos import command_qos, overriding_options, publisher_qos
 
 __all__ = [
     'PARAMETERS',
@@ -197,7 +198,7 @@ PARAMETERS: dict[str, ParamInfo] = {
     'commands_array_topic': ParamInfo(
         _P.PARAMETER_STRING, '-', 'node',
         'std_msgs/Float64MultiArray effort command topic, efforts in joint_names order'),
-    # Lockstep simulation time and the start gate (aitsm_control.lockstep, docs/trials.md).
+    # Lockstep simulation time and the start gate (aitsm_control.ros.lockstep, docs/trials.md).
     'lockstep': ParamInfo(
         _P.PARAMETER_BOOL, '-', 'node',
         'true: publish /clock and step only when the command stamped with the current step '
@@ -210,7 +211,7 @@ PARAMETERS: dict[str, ParamInfo] = {
     'lockstep_steps': ParamInfo(
         _P.PARAMETER_INTEGER, '-', 'node',
         'lockstep: stop after this many steps and go idle (0 = no limit); >= 0'),
-    # Safety (aitsm_control.safety, docs/safety.md).
+    # Safety (aitsm_control.control.safety, docs/safety.md).
     'command_timeout': ParamInfo(
         _P.PARAMETER_DOUBLE, 's', 'node',
         'no valid command for this long (steady clock) after the first one: apply zero '
@@ -223,7 +224,7 @@ PARAMETERS: dict[str, ParamInfo] = {
         _P.PARAMETER_STRING, '-', 'node',
         'also hold the first tick until this topic has a subscription (e.g. a recorder on '
         'controller/state); empty = no such condition'),
-    # Loop timing (aitsm_control.spinning, docs/performance.md).
+    # Loop timing (aitsm_control.ros.spinning, docs/performance.md).
     'executor': ParamInfo(
         _P.PARAMETER_STRING, '-', 'node',
         'executor main() spins the node with: events = rclpy.experimental.EventsExecutor '
@@ -618,7 +619,7 @@ class SimulatorNode(Node):
 
     # ------------------------------------------------------------------ lockstep
     def _read_lockstep(self, values: dict[str, Any]) -> None:
-        """Check the lockstep and start-gate parameters (see aitsm_control.lockstep)."""
+        """Check the lockstep and start-gate parameters (see aitsm_control.ros.lockstep)."""
         self._lockstep_on = bool(values['lockstep'])
         timeout = values['lockstep_timeout_s']
         if not (math.isfinite(timeout) and timeout > 0.0):

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.parameter import Parameter
 
-from .core import SPECS, SinusoidReference
+from aitsm_control.core import SPECS, SinusoidReference
 
 #: Gains that fix the size of the law's state; rclpy refuses to change them at run time.
 STRUCTURAL_GAINS = ('joint_names', 'eta')
@@ -284,7 +284,8 @@ def parameter_table_markdown(kind):
 
 
 def safety_descriptor(param):
-    """``ParameterDescriptor`` of one of :data:`aitsm_control.safety.SAFETY_PARAMS` (live)."""
+    """``ParameterDescriptor`` of one of :data:`aitsm_control.control.safety.SAFETY_PARAMS`
+    (live)."""
     d = ParameterDescriptor()
     default = _fmt(param.default) + (' per joint' if param.kind == 'per_joint' else '')
     d.description = f'{param.description} [{param.unit}]; default {default}'
@@ -294,7 +295,7 @@ def safety_descriptor(param):
 
 def safety_table_markdown():
     """The table of the controller's safety parameters in ``docs/safety.md``."""
-    from .safety import SAFETY_PARAMS
+    from aitsm_control.control.safety import SAFETY_PARAMS
 
     rows = ['| parameter | unit | default | valid range | live | meaning |',
             '| --- | --- | --- | --- | --- | --- |']

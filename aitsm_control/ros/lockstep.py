@@ -39,7 +39,7 @@ as a ``diagnostic_msgs/DiagnosticArray`` on ``diagnostics`` (status ``simulator:
 every 2 s of wall time and once more at the end, so a recording of the run holds them; a
 progress line is logged every 10 s.
 
-This module is used by :mod:`aitsm_control.simulator_node`; it needs rclpy.
+This module is used by :mod:`aitsm_control.nodes.simulator`; it needs rclpy.
 """
 
 import math

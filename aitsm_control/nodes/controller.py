@@ -3,7 +3,7 @@
 Run::
 
     ros2 run aitsm_control controller --ros-args --params-file config/aitsm.yaml
-    python -m aitsm_control.controller_node --ros-args --params-file config/aitsm.yaml
+    python -m aitsm_control.nodes.controller --ros-args --params-file config/aitsm.yaml
 
 Interface (topic names are relative, ``~/`` is private to the node, e.g. ``/controller/x``):
 
@@ -14,7 +14,8 @@ Interface (topic names are relative, ``~/`` is private to the node, e.g. ``/cont
   copied from the JointState the command was computed from) or, with
   ``command_format: float64_multi_array``, ``~/commands`` (std_msgs/Float64MultiArray,
   efforts in ``joint_names`` order);
-- publishes ``~/state`` (std_msgs/Float64MultiArray, see :mod:`aitsm_control.state_layout`);
+- publishes ``~/state`` (std_msgs/Float64MultiArray, see
+  :mod:`aitsm_control.control.state_layout`);
 - subscribes ``~/reference`` (trajectory_msgs/JointTrajectory): the first point overrides
   the built-in sinusoid until ``~/reset``;
 - serves ``~/reset`` (std_srvs/Trigger).
@@ -46,12 +47,16 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from . import safety, spinning, state_layout, timing
-from .core import SPECS, make_controller, make_gains
-from .core.laws import DIAGNOSTIC_NAMES
-from .joint_state_check import JointStateRejected, JointStateSelector, trajectory_point
-from .qos import overriding_options, publisher_qos, reference_qos, state_qos
-from .ros_params import (
+from aitsm_control.control import safety, state_layout, timing
+from aitsm_control.control.joint_state_check import (
+    JointStateRejected,
+    JointStateSelector,
+    trajectory_point,
+)
+from aitsm_control.core import SPECS, make_controller, make_gains
+from aitsm_control.core.laws import DIAGNOSTIC_NAMES
+from aitsm_control.ros import spinning
+from aitsm_control.ros.parameters import (
     NODE_PARAMS,
     REFERENCE_PARAMS,
     STRUCTURAL_GAINS,
@@ -65,6 +70,7 @@ from .ros_params import (
     python_value,
     safety_descriptor,
 )
+from aitsm_control.ros.qos import overriding_options, publisher_qos, reference_qos, state_qos
 
 NODE_NAME = 'controller'
 #: A tick whose measured period exceeds the nominal one by more than this is late [s].
@@ -242,8 +248,8 @@ class ControllerNode(Node):
         self._warn_reference = _Throttle(WARN_PERIOD_S)
         self._warn_nonfinite = _Throttle(WARN_PERIOD_S)
         self._state_buf = np.zeros((len(state_layout.FIELDS), n))
-        # Safety (aitsm_control.safety, docs/safety.md): the joint_states watchdog, the stamp
-        # order, and what the limits did.
+        # Safety (aitsm_control.control.safety, docs/safety.md): the joint_states watchdog,
+        # the stamp order, and what the limits did.
         timeout = self._safety.state_timeout
         self._watchdog = safety.Watchdog(timeout, recovery_time=timeout)
         self._watch_sim = None         # which clock the watchdog runs on (see _watch_now)

@@ -7,7 +7,8 @@ Usage::
           [--itsm-params PATH] [--sim-params PATH] [--jobs N] [--no-plots]
 
 ``--controller``, ``--period`` and ``--scenario`` may be repeated or given as comma lists;
-together they pick part of the eight-run matrix (:data:`aitsm_control.scenarios.PAPER_MATRIX`),
+together they pick part of the eight-run matrix
+(:data:`aitsm_control.trials.scenarios.PAPER_MATRIX`),
 by default all of it.
 
 - ``--mode offline`` simulates the arm in this process (and ``--jobs`` worker processes), no
@@ -19,7 +20,7 @@ by default all of it.
   periods in real time.
 
 Both node modes record one rosbag2 bag per run into ``DIR/bags/<run>`` (logs in
-``DIR/logs/<run>``) and compute every number from the bags (:mod:`aitsm_control.bag_runs`),
+``DIR/logs/<run>``) and compute every number from the bags (:mod:`aitsm_control.trials.bag_runs`),
 so ``report DIR/bags`` gives the same tables. See ``docs/trials.md``.
 
 Writes into DIR (created if missing; the outputs of an earlier trial there are
@@ -34,7 +35,7 @@ Examples
     trial --out /tmp/t20 --period 20 --controller aitsm       # one run
     trial --mode lockstep --out /tmp/ls --jobs 2              # the matrix through the nodes
     trial --mode realtime --out /tmp/rt --period 20 --scenario one
-    python -m aitsm_control.trial --out /tmp/trial --jobs 1   # from a source tree
+    python -m aitsm_control.trials.trial --out /tmp/trial --jobs 1   # from a source tree
 """
 
 import argparse
@@ -44,11 +45,11 @@ import sys
 import time
 from pathlib import Path
 
-from .core import CONTROLLER_KINDS, load_params_file, trial_metrics
-from .offline import _check_consistent, default_jobs, run_matrix
-from .plant import load_simulator_params
-from .report import LABELS, write_report
-from .scenarios import MATRIX_PERIODS_S, SCENARIOS, RunSpec, select_runs
+from aitsm_control.core import CONTROLLER_KINDS, load_params_file, trial_metrics
+from aitsm_control.plant import load_simulator_params
+from aitsm_control.trials.offline import _check_consistent, default_jobs, run_matrix
+from aitsm_control.trials.report import LABELS, write_report
+from aitsm_control.trials.scenarios import MATRIX_PERIODS_S, SCENARIOS, RunSpec, select_runs
 
 PACKAGE = 'aitsm_control'
 MODES = ('offline', 'lockstep', 'realtime')
@@ -88,7 +89,7 @@ def find_config_file(name):
 
 def _config_candidates(name):
     """Where :func:`find_config_file` looks, in order (lazily: the first hit wins)."""
-    yield Path(__file__).resolve().parent.parent / 'config' / name
+    yield Path(__file__).resolve().parents[2] / 'config' / name
     try:
         from ament_index_python.packages import get_package_share_directory
         yield Path(get_package_share_directory(PACKAGE)) / 'config' / name
@@ -310,7 +311,11 @@ def main(argv=None):
             records = run_matrix(specs, controller_params, arm_params, jobs=jobs,
                                  on_done=on_done, on_progress=on_progress)
         else:
-            from .trial_nodes import STATE_RECORD_TOPICS, TRIAL_RECORD_TOPICS, run_matrix_nodes
+            from aitsm_control.trials.trial_nodes import (
+                STATE_RECORD_TOPICS,
+                TRIAL_RECORD_TOPICS,
+                run_matrix_nodes,
+            )
 
             record = args.record or ('state' if args.mode == 'lockstep' else 'all')
             records = run_matrix_nodes(

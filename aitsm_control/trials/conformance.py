@@ -2,7 +2,7 @@
 
 Usage::
 
-    python -m aitsm_control.conformance [--namespace NS] [--duration S]
+    python -m aitsm_control.trials.conformance [--namespace NS] [--duration S]
         [--joint-names joint1 joint2] [--rate 1000] [--command-test] [--ros-args ...]
 
 It subscribes to ``joint_states`` in the namespace for ``--duration`` seconds and checks
@@ -50,8 +50,8 @@ from rclpy.qos import (
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from aitsm_control.joint_state_check import JointStateSelector
-from aitsm_control.qos import publisher_qos, state_qos
+from aitsm_control.control.joint_state_check import JointStateSelector
+from aitsm_control.ros.qos import publisher_qos, state_qos
 
 __all__ = [
     'Check',
@@ -506,7 +506,7 @@ def _positive(text: str) -> float:
 def parse_args(argv: Sequence[str]) -> ConformanceOptions:
     d = ConformanceOptions()
     p = argparse.ArgumentParser(
-        prog='python -m aitsm_control.conformance',
+        prog='python -m aitsm_control.trials.conformance',
         description='Check a running driver node against the aitsm_control driver '
                     'contract (docs/driver_contract.md). Exit 0 if every check passes.')
     p.add_argument('--namespace', default=d.namespace,

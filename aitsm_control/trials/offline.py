@@ -13,7 +13,8 @@ tick k, with t = k dt,
 Every tick records t, the measured and the true link angles, the reference, the command,
 the applied effort and the law's ``theta``, ``k_hat``, ``rho3_hat`` (A_hat for Controller 2)
 and ``s`` into arrays allocated before the loop. The result is a
-:class:`~aitsm_control.report.RunRecord`, the plain data :mod:`aitsm_control.report` turns
+:class:`~aitsm_control.trials.report.RunRecord`, the plain data
+:mod:`aitsm_control.trials.report` turns
 into tables and plots.
 
 The arm starts at static equilibrium at the simulator's ``initial_positions``, held by the
@@ -37,10 +38,10 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
 import numpy as np
 
-from .core import make_controller
-from .core.laws import DIAGNOSTIC_NAMES
-from .plant import FlexibleJointArm
-from .report import RunRecord
+from aitsm_control.core import make_controller
+from aitsm_control.core.laws import DIAGNOSTIC_NAMES
+from aitsm_control.plant import FlexibleJointArm
+from aitsm_control.trials.report import RunRecord
 
 #: Law diagnostics recorded every tick, besides the torque.
 RECORDED_DIAGNOSTICS = ('theta', 'k_hat', 'rho3_hat', 's')

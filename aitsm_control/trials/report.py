@@ -1,7 +1,7 @@
 """Trial results: ``results.json``, ``report.md`` and plots from recorded runs.
 
 The input is a list of :class:`RunRecord`: a metadata dict and numpy time series, nothing
-else, so the same code reports offline runs (:mod:`aitsm_control.offline`) and runs read
+else, so the same code reports offline runs (:mod:`aitsm_control.trials.offline`) and runs read
 back from rosbag2 files. Every number written is computed here from the series with
 :func:`aitsm_control.core.trial_metrics` and plain reductions; the only numbers typed in
 are the paper's, in :data:`PAPER_RESULTS`.
@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .core import trial_metrics
+from aitsm_control.core import trial_metrics
 
 #: The paper's measured results on Polaris-I (Tables 1-3 of Wang et al. 2018), keyed by
 #: (controller kind, scenario, period [s]); per joint (joint 1, joint 2) [deg]. The
@@ -182,7 +182,7 @@ def summarize_run(record):
     entry['wall_time_s'] = None if wall is None else float(wall)
     amplitude = meta.get('amplitude_deg')
     entry['amplitude_deg'] = None if amplitude is None else _finite_list(amplitude)
-    # Runs read from a bag (aitsm_control.bag_runs) say where they came from and how the
+    # Runs read from a bag (aitsm_control.trials.bag_runs) say where they came from and how the
     # loop kept time; plain JSON values, carried over as they are.
     for key in RECORDED_META:
         if meta.get(key) is not None:

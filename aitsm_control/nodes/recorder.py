@@ -12,7 +12,7 @@ profiles in the topic metadata. Topics whose first publisher appears later are p
 periodic discovery. The controller node's parameter values are written once, when it answers,
 as a ``rcl_interfaces/msg/ParameterEvent`` on ``~/initial_parameters``; later changes are in
 the recorded ``/parameter_events``; the nodes of ``parameter_nodes`` (e.g. ``[simulator]``)
-are snapshotted after it, the same way. ``aitsm_control.bag_io`` reads all of it back.
+are snapshotted after it, the same way. ``aitsm_control.recording.bag_io`` reads all of it back.
 
 SIGINT (Ctrl-C) and SIGTERM stop the recording cleanly: messages already delivered are
 written, the bag is closed with its ``metadata.yaml``, and a summary of messages received and
@@ -60,7 +60,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.base import Nodetype, TypesysError
 
-from aitsm_control.bag_io import INITIAL_PARAMETERS_TOPIC_NAME, PARAMETER_EVENT_TYPE
+from aitsm_control.recording.bag_io import INITIAL_PARAMETERS_TOPIC_NAME, PARAMETER_EVENT_TYPE
 
 TRIAL_TOPICS = [
     'joint_states',
