@@ -1,12 +1,14 @@
-"""Regenerate the README's generated sections from the code and a trial's results.
+"""Regenerate the generated sections of the README and docs/results.md.
 
 Usage::
 
     python scripts/update_readme.py                         # the parameter table
     python scripts/update_readme.py --results results/results.json   # and the results
 
-The README keeps each generated section between two marker comments; ``test/test_readme.py``
-fails when a section no longer matches what this script would write.
+Each generated section sits between two marker comments: in ``README.md`` the controller's
+parameter table and the RMSE table (the paper's Table 1), in ``docs/results.md`` all of the
+paper's Tables 1-3 and the extra metrics per run. ``test/test_readme.py`` fails when a
+section no longer matches what this script would write.
 """
 
 import argparse
@@ -21,9 +23,11 @@ from aitsm_control.ros.parameters import parameter_table_markdown  # noqa: E402
 from aitsm_control.trials.report import paper_tables_markdown  # noqa: E402
 
 README = REPO / 'README.md'
+RESULTS_DOC = REPO / 'docs' / 'results.md'
 PARAMS_MARKERS = ('<!-- controller parameter table: aitsm -->',
                   '<!-- end of controller parameter table -->')
 RESULTS_MARKERS = ('<!-- results table: offline -->', '<!-- end of results table -->')
+RESULTS_DOC_MARKERS = ('<!-- results tables: offline -->', '<!-- end of results tables -->')
 
 
 def section(text, markers):
@@ -37,9 +41,16 @@ def replace_section(text, markers, body):
     return text[:start] + body + text[text.index(markers[1]):]
 
 
+def results_doc_section(results):
+    """docs/results.md's tables from a ``results.json`` mapping: Tables 1-3 and the extras."""
+    return paper_tables_markdown(results['runs'], level=2, wall_time=False)
+
+
 def results_section(results):
-    """The README's results section from a ``results.json`` mapping."""
-    return paper_tables_markdown(results['runs'], level=3, wall_time=False)
+    """The README's results table: Table 1 (RMSE) of :func:`results_doc_section`."""
+    lines = paper_tables_markdown(results['runs'], level=3, wall_time=False).splitlines()
+    end = next(i for i, line in enumerate(lines) if i > 0 and line.startswith('#'))
+    return '\n'.join(lines[:end]).rstrip('\n') + '\n'
 
 
 def main(argv=None):
@@ -49,8 +60,16 @@ def main(argv=None):
     text = README.read_text()
     text = replace_section(text, PARAMS_MARKERS, parameter_table_markdown('aitsm'))
     if args.results:
-        text = replace_section(text, RESULTS_MARKERS,
-                               results_section(json.loads(args.results.read_text())))
+        try:
+            results = json.loads(args.results.read_text())
+            results['runs']
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            parser.error(f'--results {args.results}: need the results.json of a trial '
+                         f'(a JSON object with "runs"): {exc!r}')
+        text = replace_section(text, RESULTS_MARKERS, results_section(results))
+        doc = RESULTS_DOC.read_text()
+        RESULTS_DOC.write_text(replace_section(doc, RESULTS_DOC_MARKERS,
+                                               results_doc_section(results)))
     README.write_text(text)
 
 

@@ -45,7 +45,28 @@ def test_results_section_matches_a_fresh_offline_trial(tmp_path):
     assert run.returncode == 0, run.stderr
     up = _updater()
     results = json.loads((out / 'results.json').read_text())
+    stale = 'results are stale: python scripts/update_readme.py --results results/results.json'
     assert up.section(up.README.read_text(), up.RESULTS_MARKERS) == \
-        up.results_section(results), (
-            'README results are stale: python scripts/update_readme.py --results '
-            'results/results.json')
+        up.results_section(results), f'README {stale}'
+    assert up.section(up.RESULTS_DOC.read_text(), up.RESULTS_DOC_MARKERS) == \
+        up.results_doc_section(results), f'docs/results.md {stale}'
+
+
+def test_readme_results_table_is_table_1_of_the_results_page():
+    # The README shows one table; it must be the results page's Table 1, digit for digit.
+    up = _updater()
+    readme = up.section(up.README.read_text(), up.RESULTS_MARKERS).splitlines()
+    doc = up.section(up.RESULTS_DOC.read_text(), up.RESULTS_DOC_MARKERS).splitlines()
+    assert readme[0] == '### Table 1. RMSE of the steady control errors'
+    assert doc[0] == '## Table 1. RMSE of the steady control errors'
+    table = [line for line in readme if line.startswith('|')]
+    assert len(table) == 8
+    assert doc[1:1 + len(readme) - 1] == readme[1:]
+
+
+def test_update_readme_refuses_a_missing_results_file(tmp_path):
+    run = subprocess.run([sys.executable, str(REPO / 'scripts' / 'update_readme.py'),
+                          '--results', str(tmp_path / 'nothing.json')],
+                         cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert run.returncode == 2
+    assert 'nothing.json' in run.stderr and 'results.json of a trial' in run.stderr
