@@ -1,7 +1,8 @@
 # Simulated 2-DOF cable-driven arm (flexible-joint / Spong model, Wang et al. 2018 eqs. 1-3).
 # Read by aitsm_control.plant.load_simulator_params and by the simulator node.
 # Per-joint values are [joint1, joint2]. "paper" = stated in Wang et al. 2018 (Sec. IV),
-# "assumed" = DESIGN.md section 3 stand-in for the unpublished Polaris-I values.
+# "assumed" = a plausible stand-in for the unpublished Polaris-I values (docs/simulator.md,
+# "Where the assumed values come from").
 # '/**/simulator' = the node named simulator in any namespace (e.g. namespace:=arm1);
 # a plain 'simulator:' key would match /simulator only and be ignored in a namespace.
 /**/simulator:

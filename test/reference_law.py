@@ -1,6 +1,6 @@
-"""An independent, plain-numpy transcription of DESIGN sections 1 and 2, for tests only.
+"""An independent, plain-numpy transcription of the laws of docs/law.md, for tests only.
 
-Written step by step from the design notes, with lists for the history instead of ring
+Written step by step from the tables of docs/law.md, with lists for the history instead of ring
 buffers, so that it shares no code with ``aitsm_control.core.laws``. The package's
 compiled law must agree with it to rounding error.
 """

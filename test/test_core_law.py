@@ -335,7 +335,7 @@ def test_reset_with_a_holding_torque_starts_bumpless():
     q0 = np.array([0.1, -0.1])
     ctrl.reset(q0, tau0=hold)
     np.testing.assert_allclose(ctrl.step(q0, q0, [0.0, 0.0], [0.0, 0.0]), hold, rtol=1e-12)
-    ctrl.reset(q0)  # DESIGN's reset: tau[k<0] = 0
+    ctrl.reset(q0)  # the plain reset: tau[k<0] = 0
     np.testing.assert_allclose(ctrl.step(q0, q0, [0.0, 0.0], [0.0, 0.0]), [0.0, 0.0],
                                atol=1e-12)
     ctrl.reset(q0, tau0=[100.0, -100.0])  # clipped to the limit

@@ -223,7 +223,7 @@ def test_chattering_finding_is_measured():
 
 
 def test_paper_numbers_are_the_papers_tables():
-    # Spot checks against Tables 1-3 of the paper (DESIGN section 4).
+    # Spot checks against Tables 1-3 of the paper.
     assert PAPER_RESULTS[('aitsm', 'one', 40.0)]['rmse_deg'] == (0.26, 0.22)
     assert PAPER_RESULTS[('itsm', 'one', 20.0)]['maxe_deg'] == (3.13, 1.94)
     assert PAPER_RESULTS[('aitsm', 'two', 40.0)] == {'rmse_deg': (0.29, 0.24),

@@ -380,7 +380,7 @@ class AitsmGains(_GainsBase):
 
 @dataclass(frozen=True, eq=False)
 class ItsmGains(_GainsBase):
-    """Gains of Controller 2, our reading of [52] with TDE (DESIGN section 2).
+    """Gains of Controller 2, the package's reading of [52] with TDE (docs/law.md).
 
     See :data:`ITSM_SPECS` for each field. Build with :meth:`from_mapping`.
     """

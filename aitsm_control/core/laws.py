@@ -1,4 +1,4 @@
-"""The discrete-time TDE-AITSM law and Controller 2, exactly as DESIGN sections 1 and 2.
+"""The discrete-time TDE-AITSM law and Controller 2, step by step as docs/law.md gives them.
 
 Both laws share the parts that are not the paper's contribution: the finite-difference
 velocity, the time-delay estimate (14) with its history buffers, the optional low-pass
@@ -9,7 +9,7 @@ The per-tick arithmetic is written joint by joint in scalar form and compiled wi
 on a 2-joint arm a tick is some 80 element-wise operations, and numpy's per-call overhead
 (about 0.25 us each on 2-element arrays) would make it 25-30 us; compiled, it is a few
 microseconds, which leaves the 1 kHz loop its slack. ``test/reference_law.py`` is an
-independent plain-numpy transcription of DESIGN section 1 that the tests compare against.
+independent plain-numpy transcription of docs/law.md that the tests compare against.
 
 The core takes values and a sample period and returns values; it knows nothing of ROS.
 """
@@ -241,7 +241,7 @@ class _TdeLaw:
             np.clip(self._state[_S_THETA], 0.0, gains.theta_max, out=self._state[_S_THETA])
 
     def reset(self, q0, tau0=None):
-        """Clear the history as DESIGN section 1 says.
+        """Clear the history before the first tick (``docs/law.md``, the reset).
 
         ``q[k<0] = q0``, ``tau[k<0] = tau0`` (0 by default), integral 0, ``theta = theta0``,
         filter states 0; the first tick after a reset takes ``dq = 0``.
@@ -251,7 +251,7 @@ class _TdeLaw:
         q0 : (n,) array_like [rad]
             Joint positions the history is filled with.
         tau0 : (n,) array_like [N m], optional
-            Torque the history is filled with, clipped to ``effort_limit``. DESIGN's reset
+            Torque the history is filled with, clipped to ``effort_limit``. The plain reset
             is ``tau0 = 0``. Passing the torque the drive is applying when the law takes
             over (a holding torque against gravity) makes the start bumpless: with
             ``tau0 = 0`` the first ticks command almost nothing and an arm that needs
@@ -425,7 +425,7 @@ class AitsmController(_TdeLaw):
 
 
 class ItsmController(_TdeLaw):
-    """Controller 2: the ITSM law of [52] with TDE added, as DESIGN section 2 reads it.
+    """Controller 2: the ITSM law of [52] with TDE added, as ``docs/law.md`` reads it.
 
     Manifold (18) with the constant gain k1, ``s = de + k1*I``; ``u = ddqd + k1*g + rho1*s +
     A_hat*sat(s/boundary)`` with ``A_hat = k3*(1 + k4*theta)`` and ``theta_dot = mu*|s|``

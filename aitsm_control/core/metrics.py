@@ -1,4 +1,6 @@
-"""The paper's tracking metrics (Tables 1-3) and the chattering metrics of DESIGN section 4.
+"""The paper's tracking metrics (Tables 1-3) and the package's chattering metrics.
+
+Why the metrics beyond RMSE and MAXE: docs/results.md, "Metrics beyond the paper's".
 
 Every function takes time series with time along axis 0 and joints along axis 1.
 """
@@ -43,7 +45,7 @@ def effort_rms(effort):
 
 
 def chattering_index(effort):
-    """RMS of the tick-to-tick change of effort per joint [N m] (DESIGN section 4).
+    """RMS of the tick-to-tick change of effort per joint [N m].
 
     A smooth command sampled at 1 kHz changes little between ticks; a switching term that
     flips sign from tick to tick makes this index of the order of its amplitude.

@@ -1,4 +1,4 @@
-"""The paper's sinusoidal reference trajectory (Section IV-B, DESIGN section 4)."""
+"""The paper's sinusoidal reference trajectory (Section IV-B; amplitude: docs/results.md)."""
 
 import math
 

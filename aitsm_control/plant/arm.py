@@ -1,9 +1,10 @@
 """Simulated cable-driven arm: `ArmBatch` (B arms) and `FlexibleJointArm` (one arm).
 
 Flexible-joint 2-link arm of Wang et al. (2018), eqs. (1)-(3), integrated with fixed-step
-RK4 (``integration_dt``, torque held over the control tick), with the practical effects of
-DESIGN section 4: effort clamp, actuation delay, measurement noise and encoder
-quantization, disturbance torque. One control tick of all B arms is one jitted call.
+RK4 (``integration_dt``, torque held over the control tick), with the practical effects a
+real drive adds (effort clamp, actuation delay, measurement noise and encoder
+quantization, disturbance torque), each a parameter so that trials can switch it on. One
+control tick of all B arms is one jitted call.
 
 Conventions
 -----------

@@ -1,4 +1,4 @@
-"""Parameters of the simulated cable-driven arm (DESIGN section 3).
+"""Parameters of the simulated cable-driven arm (values and their sources: docs/simulator.md).
 
 `ArmParams` is a frozen dataclass holding every number of the plant model of Wang et al.
 (2018), eqs. (1)-(3). It validates itself on construction, so ``ArmParams(...)``,
@@ -109,9 +109,10 @@ def _check_names(key: str, v: Any) -> tuple[str, str]:
 class ArmParams:
     """All parameters of the simulated 2-link flexible-joint (Spong) arm.
 
-    Per-joint values are ``(joint1, joint2)`` tuples. Defaults are DESIGN section 3; the
-    paper (Wang et al. 2018, Sec. IV) fixes only the link masses, the 0.045 deg encoder
-    resolution and the 1 ms sampling time, everything else is assumed.
+    Per-joint values are ``(joint1, joint2)`` tuples. The paper (Wang et al. 2018, Sec. IV)
+    fixes only the link masses, the reductions, the motor torque, the 0.045 deg encoder
+    resolution and the 1 ms sampling time; every other default is a plausible stand-in
+    (docs/simulator.md, "Where the assumed values come from").
 
     Attributes
     ----------

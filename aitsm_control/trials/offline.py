@@ -1,6 +1,6 @@
 """Runs of the trial matrix on the simulated arm, without ROS.
 
-One run is the closed loop of DESIGN section 4 at the control period ``dt`` (1 ms): at
+One run is the closed loop of the paper's trials at the control period ``dt`` (1 ms): at
 tick k, with t = k dt,
 
 1. the reference ``qd, dqd, ddqd`` at t (:meth:`SinusoidReference.sample`, computed for the
@@ -21,7 +21,7 @@ The arm starts at static equilibrium at the simulator's ``initial_positions``, h
 drive's holding torque g(q0). The law takes over bumplessly: it is reset with the first
 measurement and the effort the drive reports (``q[k<0] = q_meas[0]``,
 ``tau[k<0] = effort[0]``), as the controller node does on its first JointState. With
-DESIGN's ``tau[k<0] = 0`` the first commands are almost nothing and joint 1 sags some 20°
+the plain reset ``tau[k<0] = 0`` the first commands are almost nothing and joint 1 sags some 20°
 before TDE has caught up with the 10 N m gravity load.
 
 Runs are independent and deterministic (the plant's noise generator is seeded at reset), so

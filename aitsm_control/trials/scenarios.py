@@ -1,4 +1,4 @@
-"""The paper's run matrix (Section IV-B, DESIGN section 4) as data.
+"""The paper's run matrix (Section IV-B) as data; docs/results.md describes it.
 
 Scenario one tracks a sinusoid of period T = 40, 30 and 20 s with no payload; scenario two
 tracks T = 40 s with a 0.5 kg payload at the tip (the plant carries it, the controller is
@@ -8,7 +8,7 @@ does, so that the start-up transient from the non-zero initial position (the sim
 ``initial_positions``, (5 deg, -5 deg) by default) is not part of the metrics.
 
 The reference amplitude is not given in the paper; 30 deg per joint about 0 is the
-package's assumption (DESIGN section 4).
+package's assumption.
 
 This module never imports rclpy.
 
