@@ -76,21 +76,9 @@ TRIAL_TOPICS = [
 
 DEFAULT_CONTROLLER_NODE = 'controller'
 
-# The executor is rclpy's single-threaded one (what rclpy.spin uses): about 135-180 us of CPU
-# per message here (2 shared cores), 3 topics at 1 kHz with nothing lost, up to ~2800 msg/s
-# in a burst. rclpy's experimental EventsExecutor is 2-10 times faster but deadlocks in
-# rmw_fastrtps (Jazzy) as soon as a message-lost event fires: it takes the event without the
-# "changed" flag set and so locks the reader while holding the event mutex, which the
-# middleware's receive thread holds the other way round (ros2/rmw_fastrtps#890). A recorder
-# that hangs when messages are lost would lose the whole bag, so it is not the default. It
-# is offered (``executor: events``) without any message-lost callback armed, so that event
-# is never taken: for recordings checked by their content, as trial checks a lockstep run's
-# bag tick by tick.
-
-#: Values of the ``executor`` parameter, the default first. ``events`` is rclpy's
-#: EventsExecutor, some 2-3 times less CPU per message (0.12-0.14 against 0.33-0.35 ms per
-#: 1 kHz message in a lockstep trial here), without the middleware's loss reports (see the
-#: note above).
+#: Values of the ``executor`` parameter, the default first. ``single``: the lost-message
+#: reports are armed; ``events`` (less CPU) leaves them out, since with rmw_fastrtps they
+#: can deadlock that executor (ros2/rmw_fastrtps#890). Why and the cost: docs/recording.md.
 EXECUTORS = ('single', 'events')
 
 EXIT_OK = 0
@@ -189,8 +177,8 @@ def subscription_qos(offered_profiles):
     As ``ros2 bag record`` does: RELIABLE only when all publishers are reliable (a reliable
     subscription gets nothing from a best-effort publisher), TRANSIENT_LOCAL only when all
     publishers are transient local. History is KEEP_ALL: a KEEP_LAST reader that falls
-    behind overwrites messages it has already acknowledged, silently (measured: 4777 of
-    60000 gone in a burst, no event); a KEEP_ALL reader holds back acknowledgements instead,
+    behind overwrites messages it has already acknowledged, silently (measured in
+    docs/recording.md); a KEEP_ALL reader holds back acknowledgements instead,
     so reliable publishers keep and resend, and a message can only be lost from a
     publisher's own history, which the middleware reports as lost and the recorder counts.
 

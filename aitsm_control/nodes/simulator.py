@@ -83,11 +83,8 @@ STATE_TOPIC = 'joint_states'
 #: Late callback: the gap since the previous timer callback exceeds this many periods.
 LATE_FACTOR = 1.5
 #: At most this many plant ticks are run in one callback to catch up with the clock (20 ms
-#: at 1 kHz); the rest of a longer stall is skipped, the arm frozen over it. A stall that
-#: long is the host's (a shared machine), not the arm's, and replaying it in full under the
-#: held command throws the loop off: 200 ms stalls once a second made both joints diverge,
-#: capped at 20 ms max |e| stayed 1.2 / 0.9 deg (``python bench/late_ticks.py --period 40
-#: --seconds 12``).
+#: at 1 kHz); the rest of a longer stall is skipped, the arm frozen over it: replaying a
+#: long stall of the host at once throws the loop off (docs/simulator.md, "Timing").
 MAX_CATCH_UP_TICKS = 20
 #: Minimum interval between two warnings of the same kind [s].
 WARN_THROTTLE_S = 2.0

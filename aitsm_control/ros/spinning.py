@@ -1,26 +1,35 @@
-"""How the package's nodes spin: the executor choice and a clean stop on SIGINT / SIGTERM.
+"""How the controller and the simulator spin: the executor, the deadline loop, a clean stop.
 
-Both nodes take a read-only parameter ``executor``:
+Both nodes take a read-only parameter ``executor`` (:data:`EXECUTORS`):
 
 - ``events`` (default): ``rclpy.experimental.EventsExecutor``, the C++ events executor of
-  rclpy 7 (Jazzy). Timers and subscriptions are dispatched from C++, without the
-  Python wait-set rebuild the SingleThreadedExecutor does on every wake-up: at 1 kHz
-  that is most of a node's CPU and the largest part of its timer jitter (numbers in
-  ``docs/performance.md``).
+  rclpy 7 (Jazzy). It dispatches timers and subscriptions from C++, without the Python
+  wait-set rebuild the SingleThreadedExecutor does on every wake-up, which at 1 kHz is
+  most of a node's CPU and much of its timer jitter (``docs/performance.md``, "Executor").
 - ``single``: ``rclpy.executors.SingleThreadedExecutor``, rclpy's default.
 
-Both run every callback on the thread that spins, one at a time, so the nodes need no
-locks either way. :func:`spin_with_deadlines` (the controller's ``timer: loop``) calls the
-tick from that same thread, between callbacks.
+The recorder does not use this module: it defaults to ``single`` and arms a lost-message
+callback there (``docs/recording.md``).
 
-What to know about the EventsExecutor in rclpy 7.1.6 (measured here, see
-``docs/performance.md``): its ``spin()`` never returns to Python, so a Python signal
-handler never runs (Ctrl-C hangs): :func:`spin` therefore calls ``spin_once`` in a loop;
-it raises ``SystemError`` for a subscription callback that takes a ``MessageInfo``
-argument (the nodes' callbacks do not); and rmw_fastrtps before ros2/rmw_fastrtps#890
-can deadlock it when a subscription has a QoS *event* callback armed (e.g.
-``message_lost``) while samples are lost. The nodes arm no such callback, only rclpy's
-default incompatible-QoS / incompatible-type handlers, whose events fire at discovery.
+Both executors run every callback on the thread that spins, one at a time, so the nodes
+need no locks. What is here:
+
+- :func:`spin`: ``spin_once`` in a loop until a stop request or the context's shutdown,
+  because the EventsExecutor's ``spin()`` never returns to Python, so a Python signal
+  handler would never run (Ctrl-C would hang);
+- :func:`spin_with_deadlines`: the controller's ``timer: loop``, the tick called at
+  absolute deadlines from that same thread, between callbacks;
+- :class:`StopRequest`: SIGINT / SIGTERM as a flag :func:`spin` checks (the controller,
+  which publishes a zero command after the loop; the simulator keeps rclpy's handler);
+- :class:`BackgroundNode`: a node spun on a thread of its own, for probes beside the nodes;
+- :func:`set_timer_slack_from_env`: the Linux timer slack from ``$AITSM_TIMER_SLACK_NS``.
+
+Two more limits of the EventsExecutor in rclpy 7.1.6 (``docs/performance.md``): it raises
+``SystemError`` for a subscription callback that takes a ``MessageInfo`` argument (the
+nodes' callbacks do not), and rmw_fastrtps before ros2/rmw_fastrtps#890 can deadlock it
+when a subscription has a QoS *event* callback armed (e.g. ``message_lost``) while samples
+are lost. The controller and the simulator arm no such callback, only rclpy's default
+incompatible-QoS / incompatible-type handlers, whose events fire at discovery.
 """
 
 import ctypes
