@@ -7,6 +7,13 @@ compiled law must agree with it to rounding error.
 
 import numpy as np
 
+# The guards of the law, as docs/law.md states them: k_hat |I| <= 2 rad/s through a clamp on
+# I; |s| dt <= 1 rad, |tau_raw| <= 100 effort_limit and m_bar rho3_hat <= effort_limit, or
+# the tick is a fault with zero effort on every joint (status 1 non-finite, 2 absurd).
+INTEGRAL_TERM = 2.0
+S_PER_SAMPLE = 1.0
+RAW_FACTOR = 100.0
+
 
 def _sig(x, p):
     return np.abs(x) ** p * np.sign(x)
@@ -47,7 +54,10 @@ class ReferenceLaw:
         gamma1 = p['gamma1']
         gamma2 = gamma1 / (2.0 - gamma1)
         g = p['alpha'] * _sig(de, gamma1) + p['beta'] * _sig(e, gamma2)
-        self.integral = self.integral + dt * g
+        k_hat_max = p['k1'] * (1.0 + p['k2'] * p['theta_max']) if self.kind == 'aitsm' \
+            else p['k1']
+        bound = INTEGRAL_TERM / k_hat_max
+        self.integral = np.clip(self.integral + dt * g, -bound, bound)
         integral = self.integral
         theta_prev = self.theta
         if self.kind == 'aitsm':
@@ -80,7 +90,17 @@ class ReferenceLaw:
         ddq = (q - 2.0 * self.q_past[d - 1] + self.q_past[2 * d - 1]) / (d * dt) ** 2
         self.acc_f = _lowpass(self.acc_f, ddq, p['acceleration_cutoff_hz'], dt)
         w_hat = self.tau_past[d - 1] - p['m_bar'] * self.acc_f
-        tau = np.clip(p['m_bar'] * u + w_hat, -p['effort_limit'], p['effort_limit'])
+        raw = p['m_bar'] * u + w_hat
+        limit = p['effort_limit']
+        with np.errstate(invalid='ignore'):
+            if not np.all(np.isfinite(s) & np.isfinite(integral) & np.isfinite(raw)):
+                self.status = 1
+            elif (np.any(np.abs(s) * dt > S_PER_SAMPLE) or np.any(np.abs(raw) > RAW_FACTOR * limit)
+                  or np.any(p['m_bar'] * rho3_hat > limit)):
+                self.status = 2
+            else:
+                self.status = 0
+        tau = np.zeros_like(q) if self.status else np.clip(raw, -limit, limit)
         self.q_past = [q] + self.q_past[:-1]
         self.tau_past = [tau] + self.tau_past[:-1]
         self.last = {'e': e, 'de': de, 's': s, 'theta': theta, 'k_hat': k_hat,

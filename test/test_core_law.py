@@ -13,6 +13,13 @@ from hypothesis import strategies as st
 from reference_law import ReferenceLaw
 
 from aitsm_control.core import AITSM_SPECS, ITSM_SPECS, make_controller, make_gains
+from aitsm_control.core.laws import (
+    INTEGRAL_TERM_LIMIT,
+    LAW_ABSURD,
+    LAW_NONFINITE,
+    LAW_OK,
+    LAW_STATUS_NAMES,
+)
 
 DT = 0.01  # a coarse step keeps the hand arithmetic readable; eta = 2 dt gives d = 2
 
@@ -342,3 +349,143 @@ def test_reset_with_a_holding_torque_starts_bumpless():
     np.testing.assert_allclose(ctrl.step(q0, q0, [0.0, 0.0], [0.0, 0.0]), [40.0, -40.0])
     with pytest.raises(ValueError, match='finite'):
         ctrl.reset(q0, tau0=[np.nan, 0.0])
+
+
+# ----------------------------------------------------------------------------- guards
+
+
+def test_integral_limit_by_hand():
+    # INTEGRAL_TERM_LIMIT / k_hat_max: 2 / (k1 (1 + k2 theta_max)) and 2 / k1.
+    aitsm = make_controller('aitsm', defaults('aitsm'), 0.001)
+    np.testing.assert_allclose(aitsm.integral_limit, [2.0 / (0.2 * 2.0), 2.0 / (0.4 * 1.5)],
+                               rtol=1e-15)
+    itsm = make_controller('itsm', defaults('itsm'), 0.001)
+    np.testing.assert_allclose(itsm.integral_limit, [2.0 / 0.2, 2.0 / 0.4], rtol=1e-15)
+
+
+@pytest.mark.parametrize('kind', ['aitsm', 'itsm'])
+def test_sustained_error_winds_the_integral_only_to_its_clamp(kind):
+    # A joint held 1 rad away (a blocked arm) winds the integral up by dt*g every tick;
+    # the clamp stops it at the bound, exactly, and the law stays healthy.
+    ctrl = make_controller(kind, defaults(kind), 0.001)
+    ctrl.reset([0.0, 0.0])
+    bound = ctrl.integral_limit
+    for _ in range(20000):
+        ctrl.step([0.0, 0.0], [1.0, -1.0], [0.0, 0.0], [0.0, 0.0])
+        assert ctrl.status == LAW_OK
+    d = ctrl.diagnostics()
+    np.testing.assert_array_equal(d['integral'], [bound[0], -bound[1]])
+    assert d['integral_clamped'].all()
+    assert np.all(np.abs(d['k_hat'] * d['integral']) <= INTEGRAL_TERM_LIMIT * (1 + 1e-12))
+
+
+def test_clamp_releases_when_the_integrand_turns():
+    ctrl = make_controller('aitsm', defaults('aitsm'), 0.001)
+    ctrl.reset([0.0, 0.0])
+    for _ in range(20000):
+        ctrl.step([0.0, 0.0], [1.0, 1.0], [0.0, 0.0], [0.0, 0.0])
+    bound = ctrl.integral_limit
+    # Error reversed: the integral leaves the bound by dt*g in the first tick.
+    ctrl.step([0.0, 0.0], [-1.0, -1.0], [0.0, 0.0], [0.0, 0.0])
+    d = ctrl.diagnostics()
+    g = -np.array([1.0, 2.0])  # de = 0 (q constant), e = -1: beta sig(e)^gamma2 = -beta
+    np.testing.assert_allclose(d['integral'], bound + 0.001 * g, rtol=1e-12)
+    assert not d['integral_clamped'].any()
+
+
+@pytest.mark.parametrize('kind', ['aitsm', 'itsm'])
+@pytest.mark.parametrize('q_bad, status', [(1e6, LAW_ABSURD), (1e308, LAW_NONFINITE)])
+def test_absurd_sample_is_reported_zeroed_and_a_reset_resumes(kind, q_bad, status):
+    ctrl = make_controller(kind, defaults(kind), 0.001)
+    hold = np.array([10.0, 1.5])
+    q0 = np.array([0.1, -0.1])
+    ctrl.reset(q0, tau0=hold)
+    for _ in range(5):
+        tau = ctrl.step(q0, q0, [0.0, 0.0], [0.0, 0.0])
+    assert ctrl.status == LAW_OK
+    last_good = tau.copy()
+    with warnings.catch_warnings():
+        warnings.simplefilter('ignore', RuntimeWarning)
+        tau = ctrl.step([q_bad, 0.1], q0, [0.0, 0.0], [0.0, 0.0])
+    assert ctrl.status == status
+    np.testing.assert_array_equal(tau, [0.0, 0.0])
+    np.testing.assert_array_equal(ctrl.diagnostics()['tau'], [0.0, 0.0])
+    text = ctrl.status_text()
+    assert text.startswith(LAW_STATUS_NAMES[status]) and 'joint1 s = ' in text
+    assert 'joint2' not in text
+    # The bumpless resume: reset at the current sample with the last healthy torque gives
+    # the same command as a law that never saw the bad sample.
+    ctrl.reset(q0, tau0=last_good)
+    fresh = make_controller(kind, defaults(kind), 0.001)
+    fresh.reset(q0, tau0=last_good)
+    for _ in range(3):
+        np.testing.assert_array_equal(ctrl.step(q0, q0, [0.0, 0.0], [0.0, 0.0]),
+                                      fresh.step(q0, q0, [0.0, 0.0], [0.0, 0.0]))
+        assert ctrl.status == LAW_OK
+
+
+def test_raw_torque_beyond_a_hundred_limits_is_absurd():
+    # One joint, k3 = 0 (no switching term): the first tick by hand commands
+    # m_bar u = 0.01 * (psi + rho1 s + rho2 sqrt(s)); with effort_limit below 1/100 of it
+    # the tick is a fault, and just above it is the clip.
+    p = one_joint_aitsm(k3=[0.0])
+    tau, d = first_tick(make_controller('aitsm', p, DT))
+    raw = d['tau_raw'][0]
+    assert raw > 0.0 and tau == raw
+    over = make_controller('aitsm', one_joint_aitsm(k3=[0.0], effort_limit=[raw / 99.0]), DT)
+    assert first_tick(over)[0] == raw / 99.0 and over.status == LAW_OK
+    absurd = make_controller('aitsm', one_joint_aitsm(k3=[0.0], effort_limit=[raw / 101.0]),
+                             DT)
+    assert first_tick(absurd)[0] == 0.0 and absurd.status == LAW_ABSURD
+    assert 'tau_raw' in absurd.status_text()
+
+
+def test_itsm_switching_gain_beyond_the_drive_is_absurd():
+    # Controller 2's theta only grows: under a sustained error A_hat rises until the
+    # switching term alone, m_bar A_hat, exceeds the effort limit. That tick is a fault;
+    # after the reset theta is theta0 again and the law is healthy.
+    p = one_joint_itsm(effort_limit=[0.05], mu=[50.0])  # m_bar A_hat = 0.025 at theta0 = 4
+    ctrl = make_controller('itsm', p, DT)
+    ctrl.reset([0.0])
+    for _ in range(10000):
+        tau = ctrl.step([0.0], [1.0], [0.0], [0.0])
+        if ctrl.status != LAW_OK:
+            break
+    assert ctrl.status == LAW_ABSURD and tau[0] == 0.0
+    assert 'm_bar*rho3_hat' in ctrl.status_text()
+    assert 0.01 * ctrl.diagnostics()['rho3_hat'][0] > 0.05
+    ctrl.reset([0.0])
+    ctrl.step([0.0], [1.0], [0.0], [0.0])
+    assert ctrl.status == LAW_OK
+
+
+@pytest.mark.parametrize('kind', ['aitsm', 'itsm'])
+def test_guards_agree_with_the_independent_transcription(kind):
+    # Bursts of absurd samples between sane ones, with a reset after every fault: the
+    # compiled law and the transcription give the same status and torque on every tick.
+    rng = np.random.default_rng(7)
+    params = random_params(kind, 2, rng, filters=True)
+    dt = 0.001
+    ctrl = make_controller(kind, params, dt)
+    ref = ReferenceLaw(kind, {k: (np.asarray(v) if isinstance(v, list) else v)
+                              for k, v in make_gains(kind, params, dt).to_mapping().items()},
+                       dt)
+    ctrl.reset([0.0, 0.0])
+    ref.reset([0.0, 0.0])
+    faults = 0
+    for k in range(3000):
+        qd = np.array([0.3 * np.sin(k * dt), 2.5 * np.cos(k * dt / 3)])
+        q = qd + rng.normal(0.0, 0.01, 2)
+        if k % 500 in (100, 101):
+            q = q + np.array([1e4, -3.0])  # an absurd burst: |s| dt > 1 rad on joint 1
+        tau = ctrl.step(q, qd, [0.0, 0.0], [0.0, 0.0])
+        tau_ref = ref.step(q, qd, np.zeros(2), np.zeros(2))
+        assert ctrl.status == ref.status, f'tick {k}'
+        np.testing.assert_allclose(tau, tau_ref, rtol=1e-9, atol=1e-12, err_msg=f'tick {k}')
+        np.testing.assert_allclose(ctrl.diagnostics()['integral'], ref.last['integral'],
+                                   rtol=1e-9, atol=1e-12, err_msg=f'tick {k}')
+        if ctrl.status != LAW_OK:
+            faults += 1
+            ctrl.reset(q)
+            ref.reset(q)
+    assert faults >= 12  # two bad samples and the step back, six bursts

@@ -2,8 +2,28 @@
 
 Both laws share the parts that are not the paper's contribution: the finite-difference
 velocity, the time-delay estimate (14) with its history buffers, the optional low-pass
-filters and the output clip. They differ in the manifold gain, the adaptive law and the
-reaching law.
+filters, the output clip, and two guards that never act in normal operation: a clamp on
+the manifold integral (anti-windup) and a health check of every tick. They differ in the
+manifold gain, the adaptive law and the reaching law.
+
+The guards (docs/law.md, "Bounded state"):
+
+- **Anti-windup: the integral is clamped**, ``|I| <= INTEGRAL_TERM_LIMIT / k_hat_max``
+  per joint, with ``k_hat_max`` the largest manifold gain the gains allow
+  (``k1 (1 + k2 theta_max)``; ``k1`` for Controller 2), so that the integral's share
+  ``k_hat I`` of the manifold never asks for more than 2 rad/s of velocity error. A clamp,
+  not conditional integration (stop integrating while the command is saturated): a single
+  absurd sample moves the integral by ``dt g`` in one tick, before any saturation is seen,
+  and only a clamp bounds that; and it is a pure function of the state, so it cannot act
+  while tracking is normal (the paper matrix peaks at ``k_hat |I|`` = 0.10 rad/s).
+- **Health check**: a tick whose ``s``, integral or raw torque is not finite
+  (:data:`LAW_NONFINITE`), or whose ``|s|`` exceeds one radian per sample
+  (``MANIFOLD_LIMIT_PER_SAMPLE / dt``), whose raw torque exceeds ``RAW_TORQUE_FACTOR``
+  times ``effort_limit``, or whose switching term alone (``m_bar rho3_hat``) exceeds
+  ``effort_limit`` (:data:`LAW_ABSURD`), commands zero on every joint, stores zero as the
+  applied torque and returns the code. The law's state is then meaningless: the caller
+  logs and counts the fault and resumes with :meth:`~_TdeLaw.reset` (bumpless: at the
+  current sample, with the torque applied at the last healthy tick).
 
 The per-tick arithmetic is written joint by joint in scalar form and compiled with numba:
 on a 2-joint arm a tick is some 80 element-wise operations, and numpy's per-call overhead
@@ -32,14 +52,38 @@ DIAGNOSTIC_NAMES = ('e', 'de', 's', 'theta', 'k_hat', 'rho3_hat', 'k_hat_dot', '
  _D_DDQ, _D_TAU_RAW, _D_TAU, _D_INTEGRAL) = range(len(DIAGNOSTIC_NAMES))
 
 # Rows of the packed gain arrays (n_gains, n); scalars are passed separately.
+# 'integral_limit' is not a gain but derived from them (:func:`integral_limit`).
 _COMMON_ROWS = ('alpha', 'beta', 'rho1', 'm_bar', 'effort_limit', 'boundary', 'k1', 'k3',
-                'k4', 'delta')
+                'k4', 'delta', 'integral_limit')
 _AITSM_ROWS = _COMMON_ROWS + ('rho2', 'mu1', 'mu2', 'theta_max', 'k2')
 _ITSM_ROWS = _COMMON_ROWS + ('mu',)
 (_G_ALPHA, _G_BETA, _G_RHO1, _G_M_BAR, _G_LIMIT, _G_BOUNDARY, _G_K1, _G_K3, _G_K4,
- _G_DELTA) = range(len(_COMMON_ROWS))
+ _G_DELTA, _G_INTEGRAL_LIMIT) = range(len(_COMMON_ROWS))
 _G_RHO2, _G_MU1, _G_MU2, _G_THETA_MAX, _G_K2 = range(len(_COMMON_ROWS), len(_AITSM_ROWS))
 _G_MU = len(_COMMON_ROWS)
+
+#: Largest velocity error [rad/s] the integral may ask for through ``k_hat I``: the
+#: anti-windup clamp. 20 times the largest value of the paper matrix (0.10 rad/s); on the
+#: sliding manifold an error e is removed at about ``e^(gamma2/gamma1)`` rad/s, so the
+#: clamp only slows the correction of errors beyond about 2 rad.
+INTEGRAL_TERM_LIMIT = 2.0
+
+#: ``|s| dt`` beyond this [rad] is absurd: a velocity error that moves a joint more than a
+#: radian in one sample is no measurement of an arm (1000 rad/s at 1 kHz; the paper matrix
+#: peaks at 0.18 rad/s).
+MANIFOLD_LIMIT_PER_SAMPLE = 1.0
+
+#: A raw torque beyond this many times ``effort_limit`` is absurd: no working law asks
+#: for a hundred times what the drive can give (the matrix peaks at 0.37 times; the
+#: unstable filters-off loop at 10 times).
+RAW_TORQUE_FACTOR = 100.0
+
+#: Status codes of a tick, returned by the kernels and kept in ``status``.
+LAW_OK = 0
+LAW_NONFINITE = 1
+LAW_ABSURD = 2
+LAW_STATUS_NAMES = {LAW_OK: 'ok', LAW_NONFINITE: 'non-finite law state',
+                    LAW_ABSURD: 'absurd law state'}
 
 
 @njit(cache=True, inline='always')
@@ -75,7 +119,9 @@ def _front(j, q, qd, dqd, G, S, D, q_hist, i1, first, a_vel, dt, gamma1, gamma2)
     S[_S_DQ_FILT, j] = dq
     de = dqd[j] - dq
     integrand = G[_G_ALPHA, j] * _sig(de, gamma1) + G[_G_BETA, j] * _sig(e, gamma2)
-    integral = S[_S_INTEGRAL, j] + dt * integrand
+    # Anti-windup: a clamp (NaN passes through to the health check).
+    limit = G[_G_INTEGRAL_LIMIT, j]
+    integral = min(max(S[_S_INTEGRAL, j] + dt * integrand, -limit), limit)
     S[_S_INTEGRAL, j] = integral
     D[_D_E, j] = e
     D[_D_DE, j] = de
@@ -94,7 +140,7 @@ def _back(j, u, q, G, S, D, q_hist, tau_hist, i_d, i_2d, i_tau, a_acc, inv_eta_s
     w_hat = tau_hist[i_tau, j] - m_bar * ddq
     raw = m_bar * u + w_hat
     limit = G[_G_LIMIT, j]
-    # An overflowed state (never a finite measurement of a sane arm) commands zero, not NaN.
+    # Never NaN into the history; the health check of the tick reports it.
     tau = min(max(raw, -limit), limit) if math.isfinite(raw) else 0.0
     # The estimator must see the torque that was applied: the clipped value is stored.
     tau_hist[i_tau, j] = tau
@@ -107,10 +153,35 @@ def _back(j, u, q, G, S, D, q_hist, tau_hist, i_d, i_2d, i_tau, a_acc, inv_eta_s
     return tau
 
 
+@njit(cache=True, inline='always')
+def _health(j, s, integral, raw, rho3_hat, G, s_limit):
+    """Status of joint j at this tick: LAW_OK, LAW_NONFINITE or LAW_ABSURD."""
+    if not (math.isfinite(s) and math.isfinite(integral) and math.isfinite(raw)):
+        return LAW_NONFINITE
+    limit = G[_G_LIMIT, j]
+    if (abs(s) > s_limit or abs(raw) > RAW_TORQUE_FACTOR * limit
+            or G[_G_M_BAR, j] * rho3_hat > limit):
+        return LAW_ABSURD
+    return LAW_OK
+
+
+@njit(cache=True, inline='always')
+def _fault_zero(status, i_tau, tau_hist, D, out):
+    """On a faulted tick: zero effort on every joint, and zero is what was applied."""
+    if status != LAW_OK:
+        for j in range(out.shape[0]):
+            out[j] = 0.0
+            tau_hist[i_tau, j] = 0.0
+            D[_D_TAU, j] = 0.0
+    return status
+
+
 @njit(cache=True)
 def _aitsm_tick(q, qd, dqd, ddqd, G, S, D, q_hist, tau_hist, k, first, a_vel, a_acc, dt, d,
                 gamma1, gamma2, lam, out):
     i1, i_d, i_2d, i_tau, inv_eta_sq = _slots(k, d, dt)
+    s_limit = MANIFOLD_LIMIT_PER_SAMPLE / dt
+    status = LAW_OK
     for j in range(q.shape[0]):
         de, integrand, integral = _front(j, q, qd, dqd, G, S, D, q_hist, i1, first, a_vel,
                                          dt, gamma1, gamma2)
@@ -145,12 +216,16 @@ def _aitsm_tick(q, qd, dqd, ddqd, G, S, D, q_hist, tau_hist, k, first, a_vel, a_
         D[_D_PSI, j] = psi
         out[j] = _back(j, u, q, G, S, D, q_hist, tau_hist, i_d, i_2d, i_tau, a_acc,
                        inv_eta_sq)
+        status = max(status, _health(j, s, integral, D[_D_TAU_RAW, j], rho3_hat, G, s_limit))
+    return _fault_zero(status, i_tau, tau_hist, D, out)
 
 
 @njit(cache=True)
 def _itsm_tick(q, qd, dqd, ddqd, G, S, D, q_hist, tau_hist, k, first, a_vel, a_acc, dt, d,
                gamma1, gamma2, lam, out):
     i1, i_d, i_2d, i_tau, inv_eta_sq = _slots(k, d, dt)
+    s_limit = MANIFOLD_LIMIT_PER_SAMPLE / dt
+    status = LAW_OK
     for j in range(q.shape[0]):
         de, integrand, integral = _front(j, q, qd, dqd, G, S, D, q_hist, i1, first, a_vel,
                                          dt, gamma1, gamma2)
@@ -174,10 +249,45 @@ def _itsm_tick(q, qd, dqd, ddqd, G, S, D, q_hist, tau_hist, k, first, a_vel, a_a
         D[_D_PSI, j] = psi
         out[j] = _back(j, u, q, G, S, D, q_hist, tau_hist, i_d, i_2d, i_tau, a_acc,
                        inv_eta_sq)
+        status = max(status, _health(j, s, integral, D[_D_TAU_RAW, j], a_hat, G, s_limit))
+    return _fault_zero(status, i_tau, tau_hist, D, out)
+
+
+def k_hat_max(gains):
+    """Largest manifold gain the gains allow [1/s], per joint.
+
+    ``k1 (1 + k2 theta_max)`` for the proposed law (10), with theta in ``[0, theta_max]``;
+    the constant ``k1`` for Controller 2 (18).
+    """
+    if hasattr(gains, 'theta_max'):
+        return gains.k1 * (1.0 + gains.k2 * gains.theta_max)
+    return np.asarray(gains.k1, dtype=np.float64)
+
+
+def integral_limit(gains):
+    """Anti-windup bound of the manifold integral, ``INTEGRAL_TERM_LIMIT / k_hat_max``.
+
+    Returns
+    -------
+    (n,) ndarray
+        ``|I| <= integral_limit`` per joint, so that ``k_hat |I| <= INTEGRAL_TERM_LIMIT``
+        [rad/s] whatever ``theta`` is (5 and 3.33 with the paper's gains).
+    """
+    return INTEGRAL_TERM_LIMIT / k_hat_max(gains)
+
+
+_DERIVED_ROWS = {'integral_limit': integral_limit}
 
 
 class _TdeLaw:
-    """History, filters, TDE (14) and the output clip shared by both laws."""
+    """History, filters, TDE (14), the output clip and the guards shared by both laws.
+
+    Attributes
+    ----------
+    status : int
+        Health of the last step: :data:`LAW_OK`, :data:`LAW_NONFINITE` or
+        :data:`LAW_ABSURD` (see the module docstring); ``LAW_OK`` after a reset.
+    """
 
     gains_class = None
     _rows = ()
@@ -203,8 +313,9 @@ class _TdeLaw:
 
     def _install(self, gains):
         self._gains = gains
-        self._packed = np.ascontiguousarray(
-            np.stack([getattr(gains, name) for name in self._rows]), dtype=np.float64)
+        self._packed = np.ascontiguousarray(np.stack([
+            _DERIVED_ROWS[name](gains) if name in _DERIVED_ROWS else getattr(gains, name)
+            for name in self._rows]), dtype=np.float64)
         self._a_vel = lowpass_coefficient(gains.velocity_cutoff_hz, self.dt)
         self._a_acc = lowpass_coefficient(gains.acceleration_cutoff_hz, self.dt)
         self._lam = getattr(gains, 'lam', 0.5)  # unused by Controller 2
@@ -240,6 +351,11 @@ class _TdeLaw:
             # A smaller theta_max must not leave theta outside the new bounds.
             np.clip(self._state[_S_THETA], 0.0, gains.theta_max, out=self._state[_S_THETA])
 
+    @property
+    def integral_limit(self):
+        """The anti-windup bound of the integral per joint, (n,) ndarray (a copy)."""
+        return self._packed[_G_INTEGRAL_LIMIT].copy()
+
     def reset(self, q0, tau0=None):
         """Clear the history before the first tick (``docs/law.md``, the reset).
 
@@ -255,7 +371,9 @@ class _TdeLaw:
             is ``tau0 = 0``. Passing the torque the drive is applying when the law takes
             over (a holding torque against gravity) makes the start bumpless: with
             ``tau0 = 0`` the first ticks command almost nothing and an arm that needs
-            10 N m to hold itself sags before TDE has caught up.
+            10 N m to hold itself sags before TDE has caught up. After a faulted step
+            (``status != LAW_OK``), resume with the current sample and the torque applied
+            at the last healthy tick.
         """
         q0 = self._vector(q0, 'q0')
         tau0 = np.zeros(self.n_joints) if tau0 is None else self._vector(tau0, 'tau0')
@@ -270,6 +388,7 @@ class _TdeLaw:
         self._diag[:] = 0.0
         self._k = 0
         self._first = True
+        self.status = LAW_OK
 
     def _vector(self, x, name):
         x = np.asarray(x, dtype=np.float64)
@@ -290,7 +409,10 @@ class _TdeLaw:
         Returns
         -------
         tau : (n,) ndarray [N m]
-            Joint torque command, finite and within ``+-effort_limit``.
+            Joint torque command, finite and within ``+-effort_limit``; zero on every joint
+            when the health check fails. ``status`` then says how (:data:`LAW_NONFINITE`,
+            :data:`LAW_ABSURD`) and :meth:`status_text` where; the caller reports the fault
+            and resumes with :meth:`reset`.
 
         Raises
         ------
@@ -299,7 +421,7 @@ class _TdeLaw:
         """
         tau = np.empty(self.n_joints)
         g = self._gains
-        self._tick(
+        self.status = self._tick(
             self._vector(q, 'q'), self._vector(qd, 'qd'), self._vector(dqd, 'dqd'),
             self._vector(ddqd, 'ddqd'), self._packed, self._state, self._diag, self._q_hist,
             self._tau_hist, self._k, self._first, self._a_vel, self._a_acc, self.dt, self.d,
@@ -377,6 +499,34 @@ class _TdeLaw:
             self._tau_hist[(k + r) % d] = tau
         self._k = k + m
 
+    def status_text(self):
+        """What the health check found at the last step, for a log line.
+
+        Returns
+        -------
+        str
+            ``'ok'``, or e.g. ``"absurd law state: joint1 s = -1e+09 rad/s (limit +-1000)"``
+            listing every joint and quantity that broke a rule.
+        """
+        if self.status == LAW_OK:
+            return LAW_STATUS_NAMES[LAW_OK]
+        d, g = self._diag, self._gains
+        limit = g.effort_limit
+        s_limit = MANIFOLD_LIMIT_PER_SAMPLE / self.dt
+        problems = []
+        for j, name in enumerate(g.joint_names):
+            s, integral, raw = d[_D_S, j], d[_D_INTEGRAL, j], d[_D_TAU_RAW, j]
+            switching = g.m_bar[j] * d[_D_RHO3, j]
+            for label, value, unit, bound in (
+                    ('s', s, 'rad/s', s_limit), ('integral', integral, '', math.inf),
+                    ('tau_raw', raw, 'N m', RAW_TORQUE_FACTOR * limit[j]),
+                    ('m_bar*rho3_hat', switching, 'N m', limit[j])):
+                if not math.isfinite(value) or abs(value) > bound:
+                    unit_text = f' {unit}' if unit else ''
+                    bound_text = '' if math.isinf(bound) else f' (limit +-{bound:g})'
+                    problems.append(f'{name} {label} = {value:g}{unit_text}{bound_text}')
+        return f'{LAW_STATUS_NAMES[self.status]}: ' + ', '.join(problems or ['(no detail)'])
+
     def diagnostic_array(self):
         """The live diagnostics array, ``(len(DIAGNOSTIC_NAMES), n)``, rows in that order.
 
@@ -396,11 +546,13 @@ class _TdeLaw:
             [rad/s^2] (A_hat for Controller 2), ``k_hat_dot``, ``psi`` and ``u``
             [rad/s^2], ``integral``, ``ddq_delayed`` [rad/s^2], ``w_hat`` TDE estimate,
             ``tau_raw`` before the clip and ``tau`` after it [N m]; ``saturated`` (the clip
-            was active) and ``nonfinite`` (the law overflowed and commanded zero) flags.
+            was active), ``nonfinite`` (the raw torque overflowed) and ``integral_clamped``
+            (the anti-windup clamp holds the integral at its bound) flags.
         """
         out = {name: self._diag[i].copy() for i, name in enumerate(DIAGNOSTIC_NAMES)}
         out['saturated'] = np.abs(out['tau_raw']) > self._gains.effort_limit
         out['nonfinite'] = ~np.isfinite(out['tau_raw'])
+        out['integral_clamped'] = np.abs(out['integral']) >= self._packed[_G_INTEGRAL_LIMIT]
         return out
 
 
