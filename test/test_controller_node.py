@@ -8,7 +8,8 @@ collide. The test process plays the
 arm: it publishes JointState on ``joint_states`` from a timer and listens to the commands and
 ``controller/state``; parameters are set through the same services ``ros2 param set`` calls.
 
-The first part holds the ROS-free unit tests of the message checks and the parameter helpers.
+The first part holds unit tests of the parameter helpers (``aitsm_control.ros.parameters``);
+the ROS-free loop and the message checks are tested in ``test_control_loop.py``.
 """
 
 import math
@@ -38,11 +39,6 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from aitsm_control.control import state_layout
-from aitsm_control.control.joint_state_check import (
-    JointStateRejected,
-    JointStateSelector,
-    trajectory_point,
-)
 from aitsm_control.core import SPECS, load_params_file
 from aitsm_control.ros import parameters as ros_params
 from aitsm_control.ros.qos import publisher_qos
@@ -57,77 +53,7 @@ LIMIT = 40.0
 START_TIMEOUT = 30.0  # generous: first start may compile numba's cache on a busy machine
 
 
-# ============================================================ ROS-free unit tests
-class TestJointStateSelector:
-    def test_picks_by_name_in_law_order_and_ignores_extra_joints(self):
-        sel = JointStateSelector(JOINTS)
-        q = sel.select(['gripper', 'joint2', 'joint1'], [5.0, -0.2, 0.1], [], [1.0, 2.0, 3.0])
-        np.testing.assert_array_equal(q, [0.1, -0.2])
-        # Same names again (cached index), new values.
-        q = sel.select(['gripper', 'joint2', 'joint1'], [5.0, -0.3, 0.4], [0.0] * 3, [])
-        np.testing.assert_array_equal(q, [0.4, -0.3])
-
-    @pytest.mark.parametrize('names, position, velocity, effort, phrase', [
-        (['joint1'], [0.1], [], [], "missing joint(s) 'joint2'"),
-        ([], [], [], [], "missing joint(s) 'joint1', 'joint2'"),
-        (['joint1', 'joint2', 'joint1'], [0.1, 0.2, 0.3], [], [], "duplicated joint name(s) "
-         "'joint1'"),
-        (['joint1', 'joint2'], [0.1], [], [], 'position has 1 entries for 2 names'),
-        (['joint1', 'joint2'], [0.1, 0.2], [0.0], [], 'velocity has 1 entries for 2 names'),
-        (['joint1', 'joint2'], [0.1, 0.2], [], [1.0, 2.0, 3.0], 'effort has 3 entries'),
-        (['joint1', 'joint2'], [math.nan, 0.2], [], [], 'non-finite position joint1=nan'),
-        (['joint1', 'joint2'], [0.1, math.inf], [], [], 'non-finite position joint2=inf'),
-    ])
-    def test_rejects(self, names, position, velocity, effort, phrase):
-        sel = JointStateSelector(JOINTS)
-        with pytest.raises(JointStateRejected) as info:
-            sel.select(names, position, velocity, effort)
-        assert phrase in str(info.value)
-        q, reason = sel.check(names, position, velocity, effort)
-        assert q is None and phrase in reason
-
-    def test_nan_on_an_uncontrolled_joint_is_fine(self):
-        q = JointStateSelector(JOINTS).select(['joint1', 'x', 'joint2'], [0.1, math.nan, 0.2])
-        np.testing.assert_array_equal(q, [0.1, 0.2])
-
-    def test_effort_of_the_controlled_joints(self):
-        sel = JointStateSelector(JOINTS)
-        names = ['x', 'joint2', 'joint1']
-        sel.select(names, [0.0, 0.1, 0.2], [], [5.0, 2.0, 1.0])
-        np.testing.assert_array_equal(sel.effort(names, [5.0, 2.0, 1.0]), [1.0, 2.0])
-        assert sel.effort(names, []) is None
-        assert sel.effort(names, [0.0, math.nan, 1.0]) is None
-        np.testing.assert_array_equal(sel.effort(names, [math.nan, 2.0, 1.0]), [1.0, 2.0])
-
-    def test_cached_names_still_check_values(self):
-        sel = JointStateSelector(JOINTS)
-        sel.select(JOINTS, [0.1, 0.2])
-        with pytest.raises(JointStateRejected, match='non-finite'):
-            sel.select(JOINTS, [0.1, math.nan])
-
-    def test_refuses_bad_joint_names(self):
-        with pytest.raises(ValueError, match='distinct'):
-            JointStateSelector(['a', 'a'])
-
-    def test_trajectory_point(self):
-        qd, dqd, ddqd = trajectory_point(JOINTS, ['joint2', 'joint1'], [0.2, 0.1])
-        np.testing.assert_array_equal(qd, [0.1, 0.2])
-        np.testing.assert_array_equal(dqd, [0.0, 0.0])
-        np.testing.assert_array_equal(ddqd, [0.0, 0.0])
-        _, dqd, ddqd = trajectory_point(JOINTS, JOINTS, [0, 0], [1.0, 2.0], [3.0, 4.0])
-        np.testing.assert_array_equal(dqd, [1.0, 2.0])
-        np.testing.assert_array_equal(ddqd, [3.0, 4.0])
-        for args, phrase in [
-            ((['joint1'], [0.1]), 'missing joint'),
-            ((JOINTS, [0.1, math.nan]), 'non-finite positions'),
-            ((JOINTS, [0.1, 0.2], [0.0]), 'velocities has 1 entries'),
-            ((JOINTS, [0.1, 0.2], [], [math.inf, 0.0]), 'non-finite accelerations'),
-            ((JOINTS, [0.1]), 'positions has 1 entries'),
-        ]:
-            with pytest.raises(JointStateRejected, match=phrase):
-                trajectory_point(JOINTS, *args)
-
-
+# ============================================================ the parameter helpers, in process
 class TestRosParams:
     @pytest.mark.parametrize('kind', sorted(SPECS))
     def test_descriptors_name_unit_paper_and_range(self, kind):

@@ -1,0 +1,601 @@
+"""The controller's loop without ROS: measurements in, one command and one state row out.
+
+:class:`ControlLoop` is what the controller does between a ``JointState`` and a command,
+with no node around it (as control_toolbox's ``Pid`` is to ``PidROS``). The node
+subscribes, publishes, declares parameters and reads clocks; the loop takes two calls:
+
+- :meth:`ControlLoop.receive`, for every ``JointState``: the one place where a measurement
+  is accepted or dropped. It picks the controlled joints
+  (:class:`~aitsm_control.control.joint_state_check.JointStateSelector`), drops a message
+  whose stamp does not increase (:class:`~aitsm_control.control.safety.StampOrder`), runs
+  the sample checks it was given, and feeds the joint_states watchdog with what passes.
+- :meth:`ControlLoop.tick`, once per control period: it swaps in parameter sets handed to
+  it since the last tick (:meth:`ControlLoop.stage`), records the tick's period
+  (:class:`~aitsm_control.control.timing.TickStats`), runs the watchdog (zero effort while
+  it has tripped, a fresh law when it recovers), (re)starts the law when due, samples the
+  reference (:mod:`~aitsm_control.control.reference_sources`), steps the law on the newest
+  accepted sample, applies the limits (:func:`~aitsm_control.control.safety.limit_command`)
+  and fills one row of ``~/state`` (:mod:`~aitsm_control.control.state_layout`). It returns
+  ``(command, state, fault)``.
+
+Times are arguments, never read here except ``time.perf_counter`` around the law's step
+(the ``compute`` row) and ``time.monotonic`` for throttling log lines: ``now_ns`` is the
+loop's clock (the node clock, or with ``stamp_time`` the stamp of the sample in use),
+``watch_now`` the watchdog's (steady, or simulation time), ``period`` the measured time
+since the previous tick. A test drives the loop tick by tick on a clock of its own.
+
+Nothing per tick allocates beyond the law's own step and the reference's sample: the
+command and the state row are written in place, into buffers a node may bind to its
+messages' memory (``command_out``, ``state_out``).
+
+>>> from aitsm_control.core import SinusoidReference, load_params_file, make_controller
+>>> from aitsm_control.control import safety
+>>> from aitsm_control.control.reference_sources import SinusoidSource
+>>> values = load_params_file('config/aitsm.yaml')
+>>> law = make_controller('aitsm', values, 0.001)
+>>> limits = safety.check_safety_values(
+...     {p.name: p.default_value(2) for p in safety.SAFETY_PARAMS}, 2, 0.001)
+>>> loop = ControlLoop(law, SinusoidSource(SinusoidReference([0.5, 0.5], 40.0)), limits)
+>>> loop.receive(['joint1', 'joint2'], [0.1, -0.1], [], [10.0, 2.0], 1_000_000, 0.0)
+True
+>>> command, state, fault = loop.tick(0, 0.0005, 0.0)
+>>> fault, command.round(1).tolist()
+(0, [10.0, 2.0])
+"""
+
+import logging
+import time
+
+import numpy as np
+
+from aitsm_control.control import safety, state_layout, timing
+from aitsm_control.control.joint_state_check import JointStateRejected, JointStateSelector
+from aitsm_control.control.throttle import Throttle
+from aitsm_control.core.laws import DIAGNOSTIC_NAMES
+
+__all__ = ['WARN_PERIOD_S', 'ControlLoop']
+
+#: At most one log line of a kind per this many seconds.
+WARN_PERIOD_S = 2.0
+
+_I = state_layout.FIELD_INDEX
+_T, _STAMP, _QD, _DQD, _DDQD, _Q = (_I[k] for k in ('t', 'stamp', 'qd', 'dqd', 'ddqd', 'q'))
+_TAU_RAW, _TAU, _PERIOD, _COMPUTE, _LATE = (
+    _I[k] for k in ('tau_raw', 'tau', 'period', 'compute', 'late_ticks'))
+_FAULT, _FAULTS, _DROPPED, _LIMITED, _TICK = (
+    _I[k] for k in ('fault', 'faults', 'dropped', 'limited', 'tick'))
+#: State rows copied from the law's diagnostics each tick, and where they are in the law's.
+DIAG_ROWS = ('e', 'de', 's', 'theta', 'k_hat', 'rho3_hat', 'w_hat', 'tau_raw')
+STATE_DIAG_ROWS = np.array([_I[name] for name in DIAG_ROWS], dtype=np.intp)
+LAW_DIAG_ROWS = np.array([DIAGNOSTIC_NAMES.index(name) for name in DIAG_ROWS], dtype=np.intp)
+# The state rows are adjacent in the layout: one slice, filled by np.take in place.
+_DIAG_SLICE = slice(int(STATE_DIAG_ROWS[0]), int(STATE_DIAG_ROWS[-1]) + 1)
+if not np.array_equal(STATE_DIAG_ROWS, np.arange(_DIAG_SLICE.start, _DIAG_SLICE.stop)):
+    raise ImportError(f'state rows {DIAG_ROWS} are not adjacent in state_layout.FIELDS')
+
+
+def _buffer(given, shape, name):
+    if given is None:
+        return np.zeros(shape)
+    if (not isinstance(given, np.ndarray) or given.shape != shape
+            or given.dtype != np.float64 or not given.flags.c_contiguous
+            or not given.flags.writeable):
+        raise ValueError(f'{name} must be a writeable C-contiguous float64 array of shape '
+                         f'{shape}, got {type(given).__name__} '
+                         f'{getattr(given, "shape", None)} {getattr(given, "dtype", "")}')
+    return given
+
+
+class ControlLoop:
+    """The law, its reference, its limits and its watchdog, one tick at a time.
+
+    Parameters
+    ----------
+    law : aitsm_control.core.laws.AitsmController or ItsmController
+        Stepped by :meth:`tick`; the loop resets it and swaps its gains.
+    reference : aitsm_control.control.reference_sources.ReferenceSource
+        The built-in reference (the paper's sinusoid: ``SinusoidSource``).
+    safety_values : aitsm_control.control.safety.SafetyValues
+        ``state_timeout`` and the limits, from
+        :func:`~aitsm_control.control.safety.check_safety_values`.
+    stamp_time : bool, optional
+        The loop's clock is the stamp of the sample in use, not ``now_ns`` (``trigger:
+        state``, lockstep): ``now_ns`` is then ignored, and the reference time ``t`` counts
+        whole control periods, ``round(elapsed / dt) * dt`` (the offline loop's ``k * dt``
+        to the bit, whatever the jitter of the stamps). Default False: ``t = elapsed``.
+    logger : object with ``info``, ``warning`` and ``error`` methods, optional
+        Where drops, faults and late ticks are reported (throttled: at most one line of a
+        kind per :data:`WARN_PERIOD_S`); an rclpy logger, or by default
+        ``logging.getLogger(__name__)``.
+    state_out : (len(state_layout.FIELDS), n) float64 ndarray, optional
+        The state buffer to write (a node's message memory); a new one if omitted.
+    command_out : (n,) float64 ndarray, optional
+        The command buffer to write; a new one if omitted. It holds the last command
+        between ticks (the rate limit starts from it).
+    sample_checks : sequence of callables, optional
+        Plausibility checks of a measurement, run by :meth:`receive` in order after the
+        stamp order: ``check(q, stamp_ns) -> None`` to pass it on, or a reason (str) to
+        drop it. Default none.
+
+    Attributes
+    ----------
+    law, safety, watchdog, stamps, selector, timing
+        The parts (``safety`` is the :class:`~aitsm_control.control.safety.SafetyValues` in
+        force, ``timing`` the :class:`~aitsm_control.control.timing.TickStats`).
+    command : (n,) ndarray
+        The last command [N m].
+    state : (len(state_layout.FIELDS), n) ndarray
+        The last state row.
+    samples_received, stale_ticks, dropped, dropped_stamp_not_increasing,
+    nonfinite_torques, rate_limited_ticks, position_limited_ticks, samples_missed,
+    states_written : int
+        Counts since construction: accepted samples; ticks that found no new sample;
+        dropped JointStates (of them: for their stamp); ticks whose torque was not finite;
+        ticks on which the rate limit or a position limit changed the effort; driver
+        samples the law did not step with; state rows written.
+    last_compute : float [s]
+        Time the law's last step took.
+    """
+
+    def __init__(self, law, reference, safety_values, *, stamp_time=False, logger=None,
+                 state_out=None, command_out=None, sample_checks=()):
+        self.law = law
+        self.dt = law.dt
+        n = self.n_joints = law.n_joints
+        self.joint_names = tuple(law.gains.joint_names)
+        self.selector = JointStateSelector(self.joint_names)
+        self.stamp_time = bool(stamp_time)
+        self._dt_ns = round(self.dt * 1e9)
+        self._log = logging.getLogger(__name__) if logger is None else logger
+        self.sample_checks = tuple(sample_checks)
+        self.state = _buffer(state_out, (len(state_layout.FIELDS), n), 'state_out')
+        self.command = _buffer(command_out, (n,), 'command_out')
+        self._diag_rows = self.state[_DIAG_SLICE]
+        self._limited = np.zeros(n)
+        self._zeros = np.zeros(n)
+
+        # The reference in force: the override if there is one, else the built-in one.
+        self._builtin = reference
+        self._override = None
+        self._reference = reference
+        self._activate_due = False   # a source came into force: activate it at the next tick
+
+        self.safety = None
+        self._install_safety(safety_values)
+        timeout = safety_values.state_timeout
+        self.watchdog = safety.Watchdog(timeout, recovery_time=timeout)
+        self.stamps = safety.StampOrder()
+        self.timing = timing.TickStats(self.dt)
+
+        # The newest accepted sample: position, stamp, and the message's arrays (velocity
+        # and effort are gathered only when needed).
+        self._q = None
+        self._stamp_ns = 0
+        self._names = self._velocity = self._effort = ()
+
+        self._running = False
+        self._t0_ns = 0
+        self._reset_requested = False
+        self._restart_keeping_reference = False   # after a fault: restart on the same source
+        self._staged_gains = self._staged_reference = self._staged_safety = None
+
+        self.samples_received = 0
+        self._samples_used = 0
+        self.stale_ticks = 0
+        self.dropped = 0
+        self.dropped_stamp_not_increasing = 0
+        self.nonfinite_torques = 0
+        self.rate_limited_ticks = 0
+        self.position_limited_ticks = 0
+        self.states_written = 0
+        self.last_compute = 0.0
+        # Samples the law did not step with, from the stamps (the hold policy, see
+        # _count_missed_samples).
+        self.samples_missed = 0
+        self._stepped_stamp_ns = 0    # stamp of the sample the law stepped with last
+        self._steps_on_sample = 0     # law steps taken with that sample
+        self._late_warned = 0         # late ticks already reported in a warning
+        self._worst_period = 0.0      # longest late period since that warning
+
+        self._warn_drop = Throttle(WARN_PERIOD_S)
+        self._warn_nonfinite = Throttle(WARN_PERIOD_S)
+        self._warn_limit = Throttle(WARN_PERIOD_S)
+        self._warn_fault = Throttle(WARN_PERIOD_S)
+        self._warn_recover = Throttle(WARN_PERIOD_S)
+        self._warn_late = Throttle(WARN_PERIOD_S)
+
+        # Compile the law and the limits (or load them from numba's cache) now, not on the
+        # first tick.
+        zeros = self._zeros
+        law.step(zeros, zeros, zeros, zeros)
+        law.reset(zeros)
+        safety.limit_command(zeros, zeros, np.full(n, np.inf), zeros, zeros,
+                             np.full(n, -np.inf), np.full(n, np.inf), np.ones(n),
+                             np.empty(n), np.empty(n))
+
+    # ------------------------------------------------------------------ state
+    @property
+    def running(self):
+        """bool: the law has started (a valid sample arrived and a tick used it)."""
+        return self._running
+
+    @property
+    def reference(self):
+        """ReferenceSource: the source in force."""
+        return self._reference
+
+    @property
+    def reference_override(self):
+        """ReferenceSource or None: the source handed to :meth:`set_reference`, if in force."""
+        return self._override
+
+    @property
+    def staged(self):
+        """``(gains, reference, safety_values)`` handed to :meth:`stage` and not yet in
+        force (None where nothing is staged)."""
+        return self._staged_gains, self._staged_reference, self._staged_safety
+
+    # ------------------------------------------------------------------ between ticks
+    def stage(self, gains=None, reference=None, safety_values=None):
+        """Hand over validated parameter sets; they are swapped in at the next tick.
+
+        Parameters
+        ----------
+        gains : AitsmGains or ItsmGains, optional
+            Same structure as the gains in force (``law.set_gains`` refuses others, at the
+            swap).
+        reference : ReferenceSource, optional
+            A new built-in reference.
+        safety_values : SafetyValues, optional
+            New ``state_timeout`` and limits.
+
+        A later call replaces what an earlier one staged of the same kind.
+        """
+        if gains is not None:
+            self._staged_gains = gains
+        if reference is not None:
+            self._staged_reference = reference
+        if safety_values is not None:
+            self._staged_safety = safety_values
+
+    def discard_staged(self):
+        """Forget what :meth:`stage` was given and is not yet in force."""
+        self._staged_gains = self._staged_reference = self._staged_safety = None
+
+    def apply_staged(self):
+        """Swap in what was staged: the first thing a tick does."""
+        gains, self._staged_gains = self._staged_gains, None
+        if gains is not None:
+            self.law.set_gains(gains)
+        reference, self._staged_reference = self._staged_reference, None
+        if reference is not None:
+            self._builtin = reference
+            if self._override is None:
+                self._reference = reference
+                self._activate_due = True
+        values, self._staged_safety = self._staged_safety, None
+        if values is not None:
+            self._install_safety(values)
+            self.watchdog.timeout = self.watchdog.recovery_time = values.state_timeout
+
+    def _install_safety(self, values):
+        # What the limits need per tick, derived once per parameter set.
+        self.safety = values
+        self._max_step = values.max_step(self.dt)
+        self._has_position_limits = bool(np.any(np.isfinite(values.position_lower))
+                                         or np.any(np.isfinite(values.position_upper)))
+
+    def set_reference(self, source):
+        """Follow ``source`` instead of the built-in reference, from the next tick until a
+        reset (and a restart after a fault, unless ``source.keep_after_fault``).
+
+        A source handed over before the law has started is dropped by the start.
+        """
+        self._override = self._reference = source
+        self._activate_due = True
+
+    def request_reset(self):
+        """Restart the law at the next tick: integral, adaptive state and TDE history
+        cleared, reference time from 0, the built-in reference back in force.
+
+        Returns
+        -------
+        bool
+            False (and nothing happens) while the law has not started.
+        """
+        if not self._running:
+            return False
+        self._reset_requested = True
+        return True
+
+    def watchdog_clock_changed(self, now):
+        """The watchdog's clock was switched (e.g. simulation time started): the newest
+        sample's age counts from ``now`` on the new clock."""
+        if self.watchdog.last_rx is not None:
+            self.watchdog.last_rx = now
+
+    # ------------------------------------------------------------------ a measurement
+    def receive(self, names, position, velocity, effort, stamp_ns, now):
+        """A JointState arrived: accept it as the newest sample, or drop it.
+
+        In order: the controlled joints must be there, consistent and finite
+        (:class:`~aitsm_control.control.joint_state_check.JointStateSelector`); the stamp
+        must be later than the last accepted one; then each of ``sample_checks``. A dropped
+        message is counted (``dropped``) and reported (throttled) and neither feeds the
+        watchdog nor reaches the law; an accepted one feeds the watchdog at ``now``.
+
+        Parameters
+        ----------
+        names : sequence of str
+        position, velocity, effort : sequence of float
+            The message's arrays (``velocity`` and ``effort`` may be empty). Kept by
+            reference until the next accepted message.
+        stamp_ns : int [ns]
+            ``header.stamp``.
+        now : float [s]
+            The watchdog's clock.
+
+        Returns
+        -------
+        bool
+            Whether the sample was accepted.
+        """
+        try:
+            q = self.selector.select(names, position, velocity, effort)
+        except JointStateRejected as exc:
+            return self._drop(str(exc))
+        if not self.stamps.accept(stamp_ns):
+            self.dropped_stamp_not_increasing += 1
+            sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+            return self._drop(f'stamp {sec}.{nanosec:09d} is not later than the last '
+                              'accepted one', f', {self.dropped_stamp_not_increasing} of '
+                              'them for their stamp')
+        for check in self.sample_checks:
+            reason = check(q, stamp_ns)
+            if reason is not None:
+                return self._drop(reason)
+        self.watchdog.feed(now)
+        self._q = q
+        self._stamp_ns = stamp_ns
+        self._names, self._velocity, self._effort = names, velocity, effort
+        self.samples_received += 1
+        return True
+
+    def _drop(self, reason, note=''):
+        self.dropped += 1
+        if self._warn_drop.ready():
+            self._log.warning(f'dropped a JointState ({self.dropped} so far{note}): {reason}')
+        return False
+
+    # ------------------------------------------------------------------ the tick
+    def tick(self, now_ns, watch_now, period):
+        """One control period on the newest accepted sample.
+
+        Parameters
+        ----------
+        now_ns : int [ns]
+            The loop's clock (ignored with ``stamp_time``).
+        watch_now : float [s]
+            The watchdog's clock.
+        period : float [s]
+            Time since the previous tick started (0 for the first).
+
+        Returns
+        -------
+        (command, state, fault) or None
+            None before the first accepted sample (nothing to command). Else ``command``
+            (n,) [N m], finite and within ``+-effort_limit``, ``state`` the
+            ``(len(FIELDS), n)`` state row (both the loop's buffers, overwritten by the next
+            tick: copy to keep) and ``fault`` the tick's fault code
+            (``safety.FAULT_NONE``, ``FAULT_STATE_TIMEOUT``: zero effort while
+            joint_states is missing, ``FAULT_NONFINITE``: zero effort this tick).
+        """
+        running = self._running
+        late = self._record_period(period) if running and period > 0.0 else False
+        self.apply_staged()
+        if self._q is None:
+            return None
+        if self.samples_received == self._samples_used and running:
+            self.stale_ticks += 1     # no new sample: step with the last one again
+        self._samples_used = self.samples_received
+        if self.stamp_time:
+            now_ns = self._stamp_ns
+        if running and self._watch(watch_now, late):
+            return self._fault_tick(now_ns, period)
+        q = self._q
+        if not running or self._reset_requested or self._restart_keeping_reference:
+            self._start(q, now_ns, keep_reference=self._restart_keeping_reference)
+        elif self._activate_due:
+            self._activate_due = False
+            st = self.state
+            self._reference.activate(now_ns, q, st[_QD], st[_DQD], st[_DDQD])
+        elapsed = now_ns - self._t0_ns
+        if self.stamp_time:
+            t = ((elapsed + self._dt_ns // 2) // self._dt_ns) * self.dt
+        else:
+            t = elapsed * 1e-9
+        qd, dqd, ddqd = self._reference.sample(t, now_ns)
+        self._count_missed_samples(self._stamp_ns)
+        c0 = time.perf_counter()
+        tau = self.law.step(q, qd, dqd, ddqd)
+        compute = self.last_compute = time.perf_counter() - c0
+        # Law health: a check of the law's state (s, integral, raw torque) belongs here. A
+        # fault found there commands zero (as FAULT_NONFINITE does below) and calls
+        # self._restart_after_fault(): the law resumes bumpless at the next tick.
+        fault = self._limit(tau, q)
+
+        st = self.state
+        sec, nanosec = divmod(self._stamp_ns, 1_000_000_000)
+        st[_T] = t
+        st[_STAMP] = sec + nanosec * 1e-9
+        st[_QD] = qd
+        st[_DQD] = dqd
+        st[_DDQD] = ddqd
+        st[_Q] = q
+        np.take(self.law.diagnostic_array(), LAW_DIAG_ROWS, axis=0, out=self._diag_rows,
+                mode='clip')
+        st[_TAU] = self.command
+        st[_PERIOD] = period
+        st[_COMPUTE] = compute
+        st[_LATE] = self.timing.late_ticks
+        st[_LIMITED] = self._limited
+        self._fill_safety_rows(fault)
+        return self.command, st, fault
+
+    def watch(self, now_ns, watch_now):
+        """The watchdog alone, between ticks: with ``trigger: state`` no tick comes while
+        joint_states is missing, so a timer of the node calls this instead.
+
+        Returns
+        -------
+        (command, state, fault) or None
+            As :meth:`tick` while the watchdog has tripped (zero effort), else None.
+        """
+        if not self._running or not self._watch(watch_now, False):
+            return None
+        return self._fault_tick(self._stamp_ns if self.stamp_time else now_ns, 0.0)
+
+    def _start(self, q, now_ns, keep_reference):
+        """Reset the law at q; the reference time restarts at 0 (at ``now_ns``).
+
+        Also the restart after a fault, with ``keep_reference``: an override then stays in
+        force if its ``keep_after_fault`` says so.
+
+        The TDE torque history starts at the torque being applied, so that the law takes
+        over without a bump (a holding torque against gravity is not dropped to 0): the
+        JointState's ``effort``, or if it has none, the last command (0 before the first).
+        """
+        tau0 = self.selector.effort(self._names, self._effort)
+        if tau0 is None:
+            tau0 = self.command
+        self.law.reset(q, tau0)
+        limit = self.law.gains.effort_limit
+        np.clip(tau0, -limit, limit, out=self.command)   # where the rate limit starts
+        self._t0_ns = now_ns
+        override = self._override
+        if override is not None and not (keep_reference and override.keep_after_fault):
+            self._override = None
+        self._reference = self._builtin if self._override is None else self._override
+        self._reference.activate(now_ns, q, q, self._zeros, self._zeros)
+        self._activate_due = False
+        self._reset_requested = self._restart_keeping_reference = False
+        self._running = True
+
+    def _restart_after_fault(self):
+        """Restart the law at the next tick, keeping the reference (see :meth:`_start`)."""
+        self._restart_keeping_reference = True
+
+    def _limit(self, tau, q):
+        """After the law: rate limit, position limits, the final check; TDE is told.
+
+        One compiled call (:func:`safety.limit_command`), writing ``self.command`` (from
+        the last command, which it holds) and per joint 1 (rate limit) + 2 (position
+        limit) into ``self._limited`` where a stage changed the effort. Returns the fault
+        code of the tick.
+        """
+        s = self.safety
+        dq = self._zeros
+        if self._has_position_limits:
+            velocity = self.selector.effort(self._names, self._velocity)  # the same gather
+            if velocity is not None:
+                dq = velocity
+        out, limited = self.command, self._limited
+        finite = safety.limit_command(tau, out, self._max_step, q, dq, s.position_lower,
+                                      s.position_upper, self.law.gains.effort_limit, out,
+                                      limited)
+        fault = safety.FAULT_NONE
+        if not finite:
+            fault = safety.FAULT_NONFINITE
+            self.nonfinite_torques += 1
+            if self._warn_nonfinite.ready():
+                self._log.error(f'non-finite torque {tau.tolist()!r} '
+                                f'({self.nonfinite_torques} so far): commanding zero')
+        if limited.any():
+            self.rate_limited_ticks += bool(np.any(limited % 2.0 == 1.0))
+            if np.any(limited >= 2.0):
+                self.position_limited_ticks += 1
+                if self._warn_limit.ready():
+                    self._log.warning(
+                        f'position limit: q = {q.tolist()!r}, limits '
+                        f'{s.position_lower.tolist()!r} .. {s.position_upper.tolist()!r}: '
+                        f'effort pushing further set to 0 ({self.position_limited_ticks} '
+                        'ticks so far)')
+        if not np.array_equal(out, tau):
+            self.law.record_applied(out)  # TDE must see the torque actually applied
+        return fault
+
+    def _watch(self, watch_now, late):
+        """The joint_states watchdog, once per tick: whether it has tripped (the tick then
+        commands zero). A recovery restarts the law at this tick."""
+        wd = self.watchdog
+        event = wd.check(watch_now, late=late)
+        if event == safety.TRIPPED:
+            self.stamps.forget()  # a restarted driver's clock may start over
+            if self._warn_fault.ready():
+                self._log.error(
+                    wd.trip_text('JointState', 'state_timeout') + ': commanding zero effort '
+                    f'every tick until joint_states is back (timeout {wd.trips} since start)')
+        elif event == safety.RECOVERED:
+            self._restart_after_fault()
+            if self._warn_recover.ready():
+                self._log.warning(
+                    f'joint_states back after {wd.last_fault_duration * 1e3:.0f} ms without: '
+                    'law restarted at the measured q (integral, adaptive state and TDE '
+                    'history fresh, reference time from 0)')
+            return False
+        return wd.faulted
+
+    def _fault_tick(self, now_ns, period):
+        """Zero effort and the fault state, while joint_states has timed out."""
+        self.command.fill(0.0)   # also where the rate limit starts after the fault
+        st = self.state
+        st[_T] = (now_ns - self._t0_ns) * 1e-9
+        st[_TAU_RAW] = 0.0
+        st[_TAU] = 0.0
+        st[_PERIOD] = period
+        st[_COMPUTE] = 0.0
+        st[_LIMITED] = 0.0
+        self._fill_safety_rows(safety.FAULT_STATE_TIMEOUT)
+        return self.command, st, safety.FAULT_STATE_TIMEOUT
+
+    def _fill_safety_rows(self, fault):
+        st = self.state
+        st[_FAULT] = fault
+        st[_FAULTS] = self.watchdog.trips
+        st[_DROPPED] = self.dropped
+        st[_TICK] = self.states_written
+        self.states_written += 1
+
+    # ------------------------------------------------------------------ timing
+    def _record_period(self, period):
+        """Record a tick's period; warn (throttled) while ticks run late. Returns whether
+        this one was late (more than ``timing.LATE_THRESHOLD_S`` over the period)."""
+        st = self.timing
+        if not st.record_period(period):
+            return False
+        self._worst_period = max(self._worst_period, period)
+        if self._warn_late.ready():
+            self._log.warning(
+                f'{st.late_ticks - self._late_warned} tick(s) more than '
+                f'{st.late_threshold * 1e3:g} ms late since the last warning, longest '
+                f'period {self._worst_period * 1e3:.2f} ms ({st.late_ticks} late, '
+                f'{st.missed_ticks} missed of {st.ticks} ticks since start; the law keeps the '
+                'nominal period)')
+            self._late_warned = st.late_ticks
+            self._worst_period = 0.0
+        return True
+
+    def _count_missed_samples(self, stamp_ns):
+        """Count the driver samples the law did not step with, from the stamps.
+
+        The late-tick policy is to hold: the law steps once on the newest sample with the
+        nominal period and its history as it is (``docs/performance.md``, "Late and missed
+        ticks", says why not ``law.bridge_gap``)."""
+        if stamp_ns == self._stepped_stamp_ns:
+            self._steps_on_sample += 1  # no new sample: this step re-uses the last one
+            return
+        missed = timing.missed_samples(stamp_ns, self._stepped_stamp_ns, self._dt_ns,
+                                       self._steps_on_sample)
+        self._stepped_stamp_ns = stamp_ns
+        self._steps_on_sample = 1
+        self.samples_missed += missed
