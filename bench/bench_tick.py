@@ -11,9 +11,12 @@ one JointState through its subscription callback, then calls ``_on_timer`` direc
 tick, and prints median and p99 [us] of the whole tick and of its parts, each timed on its
 own in a loop of the same length:
 
-- ``law.step`` (the numba law), ``law.diagnostics()`` (the dict of copies the old tick
-  built), the reference sample, ``clock.now()``;
-- the command: message fill and ``publish``; the state message: fill and ``publish``;
+- the ROS-free loop alone (``node.loop``: ``ControlLoop.receive`` and ``ControlLoop.tick``,
+  no clock read, no publish);
+- ``law.step`` (the numba law), ``law.diagnostics()`` (the dict of copies an older tick
+  built), the reference sample (the source in force), ``clock.now()``;
+- the command ``publish`` (the loop writes the effort into the message's memory); the
+  state message ``publish``; the law's rows into the state (``np.take`` in place);
 - the JointState callback (``_on_joint_state``) for comparison.
 
 By default nothing is subscribed to the node's topics, so ``publish`` costs serialization
@@ -42,6 +45,7 @@ import rclpy  # noqa: E402
 from builtin_interfaces.msg import Time  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
+from aitsm_control.control.control_loop import LAW_DIAG_ROWS, STATE_DIAG_ROWS  # noqa: E402
 from aitsm_control.nodes.controller import ControllerNode  # noqa: E402
 
 WARM_UP = 2000
@@ -114,7 +118,15 @@ def _feeder(node):
         msg.header.stamp = Time(sec=state['ns'] // 1_000_000_000,
                                 nanosec=state['ns'] % 1_000_000_000)
         node._on_joint_state(msg)
-    return feed
+
+    def loop_only():
+        # The same sample into the ROS-free loop, and its tick: no node, clock or publish.
+        state['ns'] += 1_000_000
+        now = time.monotonic()
+        loop.receive(msg.name, msg.position, msg.velocity, msg.effort, state['ns'], now)
+        loop.tick(state['ns'], now, 0.001)
+    loop = node.loop
+    return feed, loop_only
 
 
 def run(kind, n, readers=False):
@@ -136,7 +148,7 @@ def run(kind, n, readers=False):
             time.sleep(0.1)
         time.sleep(1.0)
     try:
-        feed = _feeder(node)
+        feed, loop_only = _feeder(node)
         results = {}
 
         def tick():
@@ -148,30 +160,29 @@ def run(kind, n, readers=False):
         results['joint_state_callback'] = _stats(feed_us)
         whole = _time_loop(tick, n) - np.median(feed_us)
         results['whole_tick'] = _stats(whole)
+        results['loop.receive+tick (no ROS)'] = _stats(_time_loop(loop_only, n))
 
-        law = node._law
+        law = node.loop.law
         q = np.array([0.087, -0.087])
         z = np.zeros(2)
         results['law.step'] = _stats(_time_loop(lambda: law.step(q, z, z, z), n))
         results['law.diagnostics()'] = _stats(_time_loop(law.diagnostics, n))
-        sinusoid = node._sinusoid
-        results['reference sample'] = _stats(_time_loop(lambda: sinusoid.sample(1.234), n))
+        reference = node.loop.reference
+        results['reference sample'] = _stats(_time_loop(lambda: reference.sample(1.234, 0),
+                                                        n))
         clock = node.get_clock()
         results['clock.now()'] = _stats(_time_loop(clock.now, n))
-        tau = np.array([1.0, 2.0])
         stamp = Time(sec=1, nanosec=2)
-        results['command fill+publish'] = _stats(
-            _time_loop(lambda: node._publish_command(tau, stamp), n))
+        results['command publish'] = _stats(
+            _time_loop(lambda: node._publish_command(stamp), n))
         pub, msg = node._state_pub, node._state_msg
         results['state publish'] = _stats(_time_loop(lambda: pub.publish(msg), n))
-        if hasattr(law, 'diagnostic_array'):  # the rows the state message copies, in place
-            from aitsm_control.nodes.controller import _LAW_DIAG_ROWS, _STATE_DIAG_ROWS
+        diag = law.diagnostic_array()
+        rows = node.loop.state[STATE_DIAG_ROWS[0]:STATE_DIAG_ROWS[-1] + 1]  # a view
 
-            buf, diag = node._state_buf, law.diagnostic_array()
-
-            def copy_rows():
-                buf[_STATE_DIAG_ROWS] = diag[_LAW_DIAG_ROWS]
-            results['law.diagnostic_array() rows'] = _stats(_time_loop(copy_rows, n))
+        def copy_rows():  # the law's rows into the state, as the tick does
+            np.take(diag, LAW_DIAG_ROWS, axis=0, out=rows, mode='clip')
+        results['law.diagnostic_array() rows'] = _stats(_time_loop(copy_rows, n))
     finally:
         if reader is not None:
             reader.terminate()
@@ -203,7 +214,7 @@ def main(argv=None):
     print(f'{args.kind}, {args.ticks} ticks, load {load}, {pacing}, '
           f'{"a reader" if args.readers else "no reader"} on the topics')
     for name, r in results.items():
-        print(f'  {name:24s} p50 {r["p50_us"]:7.2f} us  p99 {r["p99_us"]:7.2f} us')
+        print(f'  {name:28s} p50 {r["p50_us"]:7.2f} us  p99 {r["p99_us"]:7.2f} us')
     if args.json:
         print(json.dumps({'load': float(load), 'paced': args.paced, 'readers': args.readers,
                           **results}))

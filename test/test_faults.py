@@ -1,10 +1,12 @@
 """Faults: the controller's watchdog, bad messages and limits; the simulator's command
 timeout and divergence stop; kill -9 of either process; a full disk under the recorder.
 
-The first part drives an in-process ``ControllerNode`` (real rclpy, its timer stopped)
-tick by tick, with the watchdog's clock replaced by a counter, so detection is checked to
-the tick. The ``slow`` part runs real processes in a random ROS_DOMAIN_ID and namespace of
-their own. Their timing thresholds are 10x the product's claim (detection within
+The first part drives the controller's ROS-free loop (``ControlLoop``, through
+``loop_rig.LoopRig``) tick by tick on a clock of the test's own, so detection is checked to
+the tick; then a few in-process ``ControllerNode`` s (real rclpy, not spun) check how the
+node wires it: parameters into the loop, the watchdog's own timer and clock. The ``slow``
+part runs real processes in a random ROS_DOMAIN_ID and namespace of their own. Their timing
+thresholds are 10x the product's claim (detection within
 ``state_timeout`` / ``command_timeout`` plus one tick): the machine is two shared cores
 with DDS tests of other people running beside them, where a process can stall for tens of
 milliseconds; the claim itself is measured by ``bench/fault_injection.py``.
@@ -26,6 +28,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rclpy
+from loop_rig import DT, JOINTS, LoopRig
 from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -34,14 +37,14 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from aitsm_control.control import safety, state_layout
+from aitsm_control.core import AitsmController
 from aitsm_control.nodes.controller import ControllerNode
+from aitsm_control.nodes.controller_diagnostics import safety_status
 from aitsm_control.nodes.simulator import SimulatorNode
 from aitsm_control.ros.spinning import BackgroundNode
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / 'config'
-JOINTS = ['joint1', 'joint2']
-DT = 0.001
 TIMEOUT = 0.01          # the controller's default state_timeout
 LIMIT = 40.0
 MARGIN = 10.0           # process tests: 10x the claim, see the module docstring
@@ -56,121 +59,65 @@ def _namespace():
     return f'/f{random.SystemRandom().getrandbits(40):010x}'
 
 
-# ============================================================ in-process controller
-class _Capture:
-    """Stands in for a publisher: keeps a copy of what would have been published."""
-
-    def __init__(self, kind):
-        self.kind = kind
-        self.items = []
-
-    def publish(self, msg):
-        if self.kind == 'command':
-            self.items.append(np.array(msg.effort))
-        else:
-            self.items.append(state_layout.decode_state(np.array(msg.data), msg.layout))
-
-    def get_subscription_count(self):
-        return 0
-
-
-class Rig:
-    """A ControllerNode whose ticks, messages and watchdog clock the test drives."""
-
-    def __init__(self, ctx, **overrides):
-        self.node = ControllerNode(
-            context=ctx, namespace=_namespace(),
-            parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
-        self.node._timer.cancel()
-        self.now = 0.0
-        self.node._watch_now = lambda: self.now
-        self.cmds = self.node._cmd_pub = _Capture('command')
-        self.states = self.node._state_pub = _Capture('state')
-        self.stamp_ns = 1_000_000_000
-        self.q = np.array([0.1, -0.1])
-        self.dq = np.zeros(2)
-        self.effort = np.array([10.0, 2.0])
-
-    def feed(self, stamp_ns=None, q=None):
-        msg = JointState()
-        if stamp_ns is None:
-            self.stamp_ns += 1_000_000
-            stamp_ns = self.stamp_ns
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
-        msg.name = list(JOINTS)
-        msg.position = [float(v) for v in (self.q if q is None else q)]
-        msg.velocity = [float(v) for v in self.dq]
-        msg.effort = [float(v) for v in self.effort]
-        self.node._on_joint_state(msg)
-
-    def tick(self):
-        self.node._on_timer()
-
-    def run(self, ticks, feed=True):
-        """``ticks`` ticks of 1 ms, each after a new JointState if ``feed``."""
-        for _ in range(ticks):
-            self.now += DT
-            if feed:
-                self.feed()
-            t, self.now = self.now, self.now + DT / 2   # ticks half a period after samples
-            self.tick()
-            self.now = t
-
-    def set(self, **values):
-        results = self.node.set_parameters([Parameter(k, value=v) for k, v in values.items()])
-        assert all(r.successful for r in results), [r.reason for r in results]
-
-
+# ============================================================ the controller's loop
 @pytest.fixture
 def rig():
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=_domain())
     made = []
 
     def make(**overrides):
-        r = Rig(ctx, **overrides)
+        r = LoopRig(**overrides)
         made.append(r)
         return r
 
     yield make
     for r in made:
-        cmds = np.array(r.cmds.items)
+        cmds = np.array(r.cmds)
         # Whatever happened in the test: never a NaN, never beyond the limit.
         assert np.all(np.isfinite(cmds)) and np.all(np.abs(cmds) <= LIMIT)
-        r.node.destroy_node()
-    rclpy.try_shutdown(context=ctx)
+
+
+class BreakableLaw(AitsmController):
+    """The real law, until a test breaks it: then every step returns a NaN torque."""
+
+    broken = False
+
+    def step(self, q, qd, dqd, ddqd):
+        if self.broken:
+            return np.array([math.nan, 1.0])
+        return super().step(q, qd, dqd, ddqd)
 
 
 def test_timeout_commands_zero_every_tick_and_recovery_restarts_the_law(rig):
     r = rig()
     r.run(300)                                   # theta and the integral move away from 0
-    before = r.states.items[-1]
+    before = r.states[-1]
     assert np.all(before['theta'] > 0.0) and before['fault'][0] == 0
-    assert not np.any(np.all(np.array(r.cmds.items) == 0.0, axis=1))
-    n_before = len(r.cmds.items)
+    assert not np.any(np.all(np.array(r.cmds) == 0.0, axis=1))
+    n_before = len(r.cmds)
     r.run(40, feed=False)                        # the driver goes silent
     ages = DT * np.arange(1, 41) + DT / 2        # of the last sample, at each silent tick
     detected = int(np.argmax(ages > TIMEOUT))    # the first tick past the timeout
-    cmds = np.array(r.cmds.items[n_before:])
-    states = r.states.items[n_before:]
+    cmds = np.array(r.cmds[n_before:])
+    states = r.states[n_before:]
     assert not np.any(np.all(cmds[:detected] == 0.0, axis=1))   # still the law before
     assert np.all(cmds[detected:] == 0.0)                      # zero on every tick after
     assert [s['fault'][0] for s in states[detected:]] == [safety.FAULT_STATE_TIMEOUT] * (
         40 - detected)
+    assert r.faults[n_before + detected:] == [safety.FAULT_STATE_TIMEOUT] * (40 - detected)
     assert states[-1]['faults'][0] == 1 and states[-1]['tau'].tolist() == [0.0, 0.0]
     assert ages[detected] <= TIMEOUT + DT                # within the timeout plus one tick
-    assert r.node._watchdog.detection_age == pytest.approx(ages[detected])
-    diag = r.node._safety_diagnostics()
+    assert r.loop.watchdog.detection_age == pytest.approx(ages[detected])
+    diag = safety_status(r.loop, r.now, 'controller', '/controller')
     assert diag.level == diag.ERROR and 'timeout' in diag.message
     assert {kv.key: kv.value for kv in diag.values}['timeouts'] == '1'
 
     # The driver comes back at a new pose, reporting zero effort (it applied our zeros).
     r.q = np.array([0.3, 0.2])
     r.effort = np.zeros(2)
-    n = len(r.cmds.items)
+    n = len(r.cmds)
     r.run(25)
-    cmds = np.array(r.cmds.items[n:])
-    states = r.states.items[n:]
+    cmds = np.array(r.cmds[n:])
+    states = r.states[n:]
     back = next(i for i, s in enumerate(states) if s['fault'][0] == 0)
     assert np.all(cmds[:back] == 0.0)     # an unbroken stream for state_timeout first
     assert TIMEOUT / DT - 1 <= back <= TIMEOUT / DT + 2
@@ -181,33 +128,33 @@ def test_timeout_commands_zero_every_tick_and_recovery_restarts_the_law(rig):
     np.testing.assert_array_equal(first['w_hat'], r.effort)  # TDE history from the effort
     assert not np.all(cmds[back:] == 0.0)
     assert states[-1]['faults'][0] == 1
-    assert r.node._safety_diagnostics().level == diag.WARN
+    assert safety_status(r.loop, r.now, 'controller', '/controller').level == diag.WARN
 
 
 def test_a_stray_message_does_not_end_a_fault(rig):
     r = rig()
     r.run(50)
     r.run(20, feed=False)
-    assert r.states.items[-1]['fault'][0] == 1
+    assert r.states[-1]['fault'][0] == 1
     for _ in range(5):                  # one message every 20 ms: never 10 ms unbroken
         r.feed()
         r.run(20, feed=False)
-        assert r.states.items[-1]['fault'][0] == 1
-    assert np.all(np.array(r.cmds.items[-100:]) == 0.0)
+        assert r.states[-1]['fault'][0] == 1
+    assert np.all(np.array(r.cmds[-100:]) == 0.0)
 
 
 def test_stamps_that_do_not_increase_are_dropped_and_never_reach_the_law(rig):
     r = rig()
     r.run(20)
-    dropped = r.states.items[-1]['dropped'][0]
+    dropped = r.states[-1]['dropped'][0]
     for k in range(30):           # between good samples: replays and stamps from the past
         r.now += DT
         r.feed()
         r.feed(stamp_ns=r.stamp_ns - (k % 3) * 1_000_000, q=[0.5, 0.5])
         r.tick()
-    assert all(np.array_equal(s['q'], r.q) for s in r.states.items[-30:])
-    assert r.states.items[-1]['dropped'][0] == dropped + 30
-    assert r.node._backwards == 30 and r.states.items[-1]['fault'][0] == 0
+    assert all(np.array_equal(s['q'], r.q) for s in r.states[-30:])
+    assert r.states[-1]['dropped'][0] == dropped + 30
+    assert r.loop.dropped_stamp_not_increasing == 30 and r.states[-1]['fault'][0] == 0
     # Nothing but old stamps: joint_states is stale, and the fault stays (after the trip
     # the stamp memory is forgotten, for a restarted driver, but a stream that does not
     # increase never makes the unbroken state_timeout a recovery needs).
@@ -216,19 +163,19 @@ def test_stamps_that_do_not_increase_are_dropped_and_never_reach_the_law(rig):
         r.now += DT
         r.feed(stamp_ns=last - k * 1_000_000, q=[0.5, 0.5])
         r.tick()
-    assert [s['fault'][0] for s in r.states.items[-50:]] == [1] * 50
-    assert np.all(np.array(r.cmds.items[-50:]) == 0.0)
+    assert [s['fault'][0] for s in r.states[-50:]] == [1] * 50
+    assert np.all(np.array(r.cmds[-50:]) == 0.0)
 
 
 def test_rate_limit_bounds_each_step_and_tde_sees_the_limited_torque(rig):
     r = rig(effort_rate_limit=[200.0, 200.0], acceleration_cutoff_hz=0.0)  # 0.2 N m a tick
     r.run(5)
     r.q = np.array([0.4, -0.4])          # a jump: the law wants a large torque change
-    n = len(r.cmds.items)
+    n = len(r.cmds)
     r.run(100)
-    cmds = np.array(r.cmds.items[n - 1:])
+    cmds = np.array(r.cmds[n - 1:])
     assert np.all(np.abs(np.diff(cmds, axis=0)) <= 0.2 + 1e-12)
-    states = r.states.items[n:]
+    states = r.states[n:]
     assert any(s['limited'][0] == 1 for s in states)
     # q constant, so ddq = 0 after 2d ticks and w_hat[k] = tau[k - d], d = eta/dt = 2: the
     # estimate holds the torque that was applied (limited), not the law's own output.
@@ -240,86 +187,134 @@ def test_rate_limit_bounds_each_step_and_tde_sees_the_limited_torque(rig):
 def test_rate_limit_starts_from_the_reported_effort(rig):
     r = rig(effort_rate_limit=[1.0, 1.0])     # 1 mN m per tick: the start must not ramp
     r.run(3)
-    np.testing.assert_allclose(r.cmds.items[0], r.effort, atol=2e-3)
+    np.testing.assert_allclose(r.cmds[0], r.effort, atol=2e-3)
 
 
 def test_position_limit_zeroes_effort_pushing_further_out(rig):
     r = rig()
     r.run(20)
-    assert r.cmds.items[-1][0] > 5.0          # holding joint 1 up against gravity
+    assert r.cmds[-1][0] > 5.0          # holding joint 1 up against gravity
     r.set(position_limits_upper=[0.05, math.inf])   # joint 1 (q = 0.1) is beyond it
-    n = len(r.cmds.items)
+    n = len(r.cmds)
     r.run(30)
-    cmds = np.array(r.cmds.items[n + 1:])
+    cmds = np.array(r.cmds[n + 1:])
     assert np.all(cmds[:, 0] <= 0.0)          # never pushing further up
     assert np.all(cmds[:, 1] != 0.0)          # joint 2 untouched
-    states = r.states.items[n + 1:]
+    states = r.states[n + 1:]
     assert all(s['limited'][0] == 2 and s['limited'][1] == 0 for s in states)
     np.testing.assert_array_equal(states[-1]['w_hat'][0], 0.0)   # TDE saw the 0
     # Moving back into the range: any effort is allowed again (ros2_control's rule).
     r.dq = np.array([-0.1, 0.0])
     r.run(5)
-    assert r.states.items[-1]['limited'][0] == 0
-    # And limits that would not hold are refused.
-    (res,) = r.node.set_parameters([Parameter('position_limits_lower', value=[1.0, 0.0])])
-    assert not res.successful and 'position_limits_lower < position_limits_upper' in res.reason
+    assert r.states[-1]['limited'][0] == 0
+    # And limits that would not hold are refused (through the node: test below).
+    with pytest.raises(ValueError, match='position_limits_lower < position_limits_upper'):
+        r.set(position_limits_lower=[1.0, 0.0])
 
 
 def test_a_non_finite_torque_is_never_published(rig):
-    r = rig()
+    r = rig(law_class=BreakableLaw)
     r.run(5)
-    r.node._law.step = lambda *args: np.array([math.nan, 1.0])
+    r.loop.law.broken = True
     r.run(3)
-    assert all(np.all(c == 0.0) for c in r.cmds.items[-3:])
-    assert r.states.items[-1]['fault'][0] == safety.FAULT_NONFINITE
+    assert all(np.all(c == 0.0) for c in r.cmds[-3:])
+    assert r.states[-1]['fault'][0] == safety.FAULT_NONFINITE
+    assert r.faults[-3:] == [safety.FAULT_NONFINITE] * 3
 
 
 def test_state_timeout_is_validated_and_live(rig):
     r = rig(state_timeout=0.05)
     r.run(10)
     r.run(30, feed=False)
-    assert r.states.items[-1]['fault'][0] == 0        # 30 ms < 50 ms
+    assert r.states[-1]['fault'][0] == 0        # 30 ms < 50 ms
     for bad in (0.0, -1.0, math.nan, math.inf, 0.001):
-        (res,) = r.node.set_parameters([Parameter('state_timeout', value=bad)])
-        assert not res.successful and "'state_timeout'" in res.reason
+        with pytest.raises(ValueError, match="'state_timeout'"):
+            r.set(state_timeout=bad)
     r.set(state_timeout=0.02)
     r.run(1, feed=False)
-    assert r.states.items[-1]['fault'][0] == 1        # 31 ms > 20 ms
+    assert r.states[-1]['fault'][0] == 1        # 31 ms > 20 ms
 
 
 def test_trigger_state_runs_the_watchdog_on_its_own_timer(rig):
-    r = rig(trigger='state')            # the law steps on each message: no tick timer
-    r.node._watch_timer.cancel()        # driven by hand below
+    r = rig(stamp_time=True)            # the law steps on each message: no tick timer
     for _ in range(20):
         r.now += DT
         r.feed()
-    assert len(r.cmds.items) == 20 and r.states.items[-1]['fault'][0] == 0
+        r.tick()
+    assert len(r.cmds) == 20 and r.states[-1]['fault'][0] == 0
     r.now += TIMEOUT / 2
-    r.node._on_watch_timer()
-    assert len(r.cmds.items) == 20      # in time: nothing to do
+    assert r.record(r.loop.watch(0, r.now)) is None
+    assert len(r.cmds) == 20            # in time: nothing to do
     r.now += TIMEOUT
-    r.node._on_watch_timer()
-    assert np.all(r.cmds.items[-1] == 0.0) and r.states.items[-1]['fault'][0] == 1
+    r.record(r.loop.watch(0, r.now))
+    assert np.all(r.cmds[-1] == 0.0) and r.states[-1]['fault'][0] == 1
 
 
-def test_the_watchdog_clock_is_steady_or_simulation_time():
+# ============================================================ the controller node, in process
+@pytest.fixture
+def ros_context():
     ctx = Context()
     rclpy.init(context=ctx, domain_id=_domain())
-    try:
-        steady = ControllerNode(context=ctx, namespace=_namespace())
-        assert abs(steady._watch_now() - time.monotonic()) < 1.0
-        sim = ControllerNode(context=ctx, namespace=_namespace(), parameter_overrides=[
-            Parameter('use_sim_time', value=True)])
-        assert sim._watch_now() == 0.0     # no /clock yet: simulation time stands still
-        for n in (steady, sim):
-            n.destroy_node()
-    finally:
-        rclpy.try_shutdown(context=ctx)
+    made = []
+
+    def node(**overrides):
+        n = ControllerNode(context=ctx, namespace=_namespace(), parameter_overrides=[
+            Parameter(k, value=v) for k, v in overrides.items()])
+        made.append(n)
+        return n
+
+    yield node
+    for n in made:
+        n.destroy_node()
+    rclpy.try_shutdown(context=ctx)
 
 
-def test_invalid_safety_parameters_at_start_up_are_refused(rig):
+def test_the_node_validates_safety_parameters_and_hands_them_to_its_loop(ros_context):
+    node = ros_context()
+    loop = node.loop
+    for bad in (0.0, -1.0, math.nan, math.inf, 0.001):
+        (res,) = node.set_parameters([Parameter('state_timeout', value=bad)])
+        assert not res.successful and "'state_timeout'" in res.reason
+    assert loop.staged == (None, None, None)
+    (res,) = node.set_parameters([Parameter('position_limits_upper',
+                                            value=[0.05, math.inf])])
+    assert res.successful, res.reason
+    (res,) = node.set_parameters([Parameter('position_limits_lower', value=[1.0, 0.0])])
+    assert not res.successful and 'position_limits_lower < position_limits_upper' in res.reason
+    (res,) = node.set_parameters([Parameter('state_timeout', value=0.02)])
+    assert res.successful, res.reason
+    assert loop.watchdog.timeout == TIMEOUT     # staged, in force from the next tick
+    loop.apply_staged()
+    assert loop.watchdog.timeout == 0.02
+    assert loop.safety.position_upper.tolist() == [0.05, math.inf]
+    assert loop.safety.position_lower.tolist() == [-math.inf, -math.inf]
+
+
+def test_the_node_with_trigger_state_runs_the_watchdog_on_its_own_timer(ros_context):
+    node = ros_context(trigger='state')
+    assert node._watch_timer.timer_period_ns == 1_000_000
+    msg = JointState(name=list(JOINTS), position=[0.1, -0.1], effort=[10.0, 2.0])
+    for k in range(20):               # each valid JointState steps the law at once
+        msg.header.stamp.sec, msg.header.stamp.nanosec = 1, 1_000_000 * (k + 1)
+        node._on_joint_state(msg)
+    assert node.loop.states_written == 20 and not node.loop.watchdog.faulted
+    time.sleep(3 * TIMEOUT)           # no JointState for longer than state_timeout
+    node._on_watch_timer()
+    assert node.loop.watchdog.faulted and node.loop.states_written == 21
+    assert node.loop.state[state_layout.FIELD_INDEX['fault'], 0] == safety.FAULT_STATE_TIMEOUT
+    assert np.all(node.loop.command == 0.0)
+
+
+def test_the_watchdog_clock_is_steady_or_simulation_time(ros_context):
+    steady = ros_context()
+    assert abs(steady._watch_now() - time.monotonic()) < 1.0
+    sim = ros_context(use_sim_time=True)
+    assert sim._watch_now() == 0.0     # no /clock yet: simulation time stands still
+
+
+def test_invalid_safety_parameters_at_start_up_are_refused(ros_context):
     with pytest.raises(ValueError, match="'effort_rate_limit'"):
-        rig(effort_rate_limit=[-1.0, 0.0])
+        ros_context(effort_rate_limit=[-1.0, 0.0])
 
 
 # ============================================================ in-process simulator
@@ -339,7 +334,7 @@ def test_simulator_clamps_drops_and_counts_bad_commands():
         for bad in ([math.nan, 0.0], [0.0, math.inf], [-math.inf, 0.0]):
             n._on_joint_command(js(bad))
             n._on_array_command(Float64MultiArray(data=bad))
-        assert n.stats.commands_dropped == 6 and n._cmd.tolist() == [1.0, 2.0]
+        assert n.stats.commands_dropped == 6 and n.command.tolist() == [1.0, 2.0]
         n._on_joint_command(js([1e9, -41.0]))
         assert n.stats.commands_clamped == 1
         n._on_timer()
@@ -388,7 +383,8 @@ def test_simulator_command_timeout_applies_zero_until_commands_return():
         off._on_timer()
         assert off.arm.measure()[2].tolist() == [5.0, 1.0]    # 0 = off: held forever
         off.destroy_node()
-        with pytest.raises(ValueError, match='command_timeout: bad value -1.0'):
+        with pytest.raises(ValueError, match=r"parameter 'command_timeout' = -1.0 is out of "
+                           r'range: must be >= 0'):
             SimulatorNode(context=ctx, parameter_overrides=[
                 Parameter('command_timeout', value=-1.0)])
     finally:

@@ -6,8 +6,8 @@ values, str, lists of mixed types and of any length) for random parameters, one 
 (``set_parameters_atomically``), and straight into the node's on-set callback. Checked:
 
 - nothing raises out of rclpy's set path or the callback;
-- a refused set changes nothing: every parameter value, the staged change, the law's gains
-  in force after the next tick, and the safety values;
+- a refused set changes nothing: every parameter value, what is staged in the loop, the
+  law's gains in force after the next tick, and the safety values;
 - an accepted set is applied whole: every value it named is in force after the next tick.
 """
 
@@ -67,19 +67,19 @@ def node():
     ctx = Context()
     rclpy.init(context=ctx, domain_id=random.SystemRandom().randint(1, 101))
     n = ControllerNode(context=ctx, namespace=f'/z{random.getrandbits(32):08x}')
-    n._timer.cancel()   # ticks are run by hand: _apply_pending is what a tick does first
+    n._timer.cancel()   # ticks are run by hand: apply_staged is what a tick does first
     yield n
     n.destroy_node()
     rclpy.try_shutdown(context=ctx)
 
 
 def _snapshot(node):
-    node._apply_pending()    # what the next tick does
+    node.loop.apply_staged()    # what the next tick does
     params = {name: _plain(node.get_parameter(name).value) for name in NAMES}
-    law = {k: _plain(v) for k, v in vars(node._law.gains).items()}
-    s = node._safety
+    law = {k: _plain(v) for k, v in vars(node.loop.law.gains).items()}
+    s = node.loop.safety
     saf = (s.state_timeout, s.effort_rate_limit.tolist(), s.position_lower.tolist(),
-           s.position_upper.tolist(), node._watchdog.timeout)
+           s.position_upper.tolist(), node.loop.watchdog.timeout)
     return params, law, saf
 
 
@@ -170,14 +170,14 @@ def test_the_callback_itself_never_raises(node, sets):
     if not params:
         return
     before = _snapshot(node)
-    staged = (node._staged, node._staged_safety)
-    result = node._on_set_parameters(params)
+    staged = node.loop.staged
+    result = node.params.on_set(params)
     assert isinstance(result.successful, bool)
     if not result.successful:
         assert result.reason
-        assert (node._staged, node._staged_safety) == staged   # nothing staged
+        assert node.loop.staged == staged   # nothing staged
     # The callback only stages; rclpy stores the values after it. Drop what was staged.
-    node._staged = node._staged_safety = None
+    node.loop.discard_staged()
     assert _same(_snapshot(node), before)
 
 

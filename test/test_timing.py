@@ -201,29 +201,6 @@ def test_bridge_does_nothing_without_a_gap_or_before_the_first_step():
         np.testing.assert_array_equal(a.diagnostics()[name], b.diagnostics()[name])
 
 
-def _node_like(law):
-    """The attributes ControllerNode._count_missed_samples uses, without ROS."""
-    return SimpleNamespace(_law=law, _period_ns=1_000_000, _prev_stamp_ns=0,
-                           _steps_on_sample=0, _samples_missed=0)
-
-
-def _stamp(k):
-    ns = 1_000_000_000_000 + k * 1_000_000
-    return SimpleNamespace(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-
-
-def test_node_counts_missed_samples_by_stamps_and_leaves_the_history_alone():
-    from aitsm_control.nodes.controller import ControllerNode
-
-    calls = []
-    fake = _node_like(SimpleNamespace(bridge_gap=lambda m, q, tau: calls.append(m)))
-    # samples used: 0, 1, 1 again (a stale tick), 3 (no gap: the stale step filled 2), 6
-    for k in (0, 1, 1, 3, 6, 7):
-        ControllerNode._count_missed_samples(fake, _stamp(k))
-    assert fake._samples_missed == 2      # 4 and 5 were missed
-    assert calls == []                    # hold: the law's history is not touched
-
-
 def test_holding_beats_bridging_when_ticks_are_missed():
     """The reason the node holds (docs/performance.md): with 2 % of ticks missed, bridging
     the gaps in the TDE history tracks several times worse than stepping on."""

@@ -1,0 +1,252 @@
+"""The controller node's parameters: declare, validate, swap.
+
+:class:`ControllerParameters` declares every parameter of the controller from the spec
+tables (the gains: :data:`aitsm_control.core.SPECS`; the node's own:
+:data:`aitsm_control.ros.parameters.NODE_PARAMS`; watchdog and limits:
+:data:`aitsm_control.control.safety.SAFETY_PARAMS`; and the loop-timing ones below),
+validates them at start-up as a whole (the core's :func:`~aitsm_control.core.make_controller`
+says which value breaks which rule), and on a live change validates the proposed set as a
+whole again and hands it to the loop (:meth:`ControlLoop.stage
+<aitsm_control.control.control_loop.ControlLoop.stage>`), which swaps it in at its next tick.
+
+rclpy has already refused read-only parameters and wrong types when the on-set callback
+runs. ``SetParameters`` (what ``ros2 param set`` calls) brings one parameter per call, judged
+on its own against the values in force; ``SetParametersAtomically`` brings the whole list,
+accepted or refused together.
+"""
+
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.parameter import Parameter
+
+from aitsm_control.control import safety
+from aitsm_control.control.reference_sources import SinusoidSource
+from aitsm_control.core import SPECS, make_controller, make_gains
+from aitsm_control.ros import spinning
+from aitsm_control.ros.parameters import (
+    NODE_PARAM_BY_NAME,
+    NODE_PARAMS,
+    REFERENCE_PARAMS,
+    STRUCTURAL_GAINS,
+    check_node_value,
+    coerce_to_double,
+    gain_default,
+    gain_descriptor,
+    make_reference,
+    node_descriptor,
+    parameter_mapping,
+    python_value,
+    safety_descriptor,
+)
+
+__all__ = ['DEFAULT_LOOP_SPIN_US', 'DEFAULT_TIMER', 'TIMERS', 'ControllerParameters']
+
+#: Values of the ``timer`` parameter (what calls the tick); docs/performance.md.
+TIMERS = ('loop', 'ros')
+DEFAULT_TIMER = 'loop'
+#: Default of ``loop_spin_us`` [us].
+DEFAULT_LOOP_SPIN_US = 0.0
+
+
+class ControllerParameters:
+    """Declares the controller's parameters on ``node`` and validates them.
+
+    Construction declares and validates everything (raising on a bad start-up value); then
+    :meth:`attach` makes live changes go to a loop.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+    params_file_given : bool, optional
+        A ``--params-file`` was on the command line: :meth:`attach` warns if none of its
+        entries applies to this node.
+
+    Raises
+    ------
+    ValueError
+        An invalid parameter; the message names it, its value and the rule.
+
+    Attributes
+    ----------
+    kind : {'aitsm', 'itsm'}
+    rate_hz, dt : float [Hz], [s]
+    n_joints : int
+    joint_names : tuple of str
+    command_format, trigger : str
+    executor_kind, timer_kind : str
+        ``executor`` and ``timer`` (read by ``main()`` and the node).
+    loop_spin : float [s]
+        ``loop_spin_us`` in seconds.
+    law, sinusoid, safety_values
+        Built from the start-up values: the law, the built-in reference
+        (:class:`~aitsm_control.core.SinusoidReference`) and the
+        :class:`~aitsm_control.control.safety.SafetyValues`, for the loop.
+    """
+
+    def __init__(self, node, params_file_given=False):
+        self._node = node
+        self._params_file_given = params_file_given
+        self._loop = None
+        # controller_type first: it decides which gains exist (rclpy reads the params-file
+        # value at declaration).
+        self.kind = kind = self._declare_node_param('controller_type')
+        self.rate_hz = self._declare_node_param('rate_hz')
+        self.dt = dt = 1.0 / self.rate_hz
+        self.command_format = self._declare_node_param('command_format')
+        self.trigger = self._declare_node_param('trigger')
+        specs = SPECS[kind]
+        names_spec = next(s for s in specs if s.name == 'joint_names')
+        names = self._declare('joint_names', gain_default(names_spec),
+                              gain_descriptor(names_spec, len(names_spec.default)))
+        n = self.n_joints = len(names)
+        for spec in specs:
+            if spec.name != 'joint_names':
+                self._declare(spec.name, gain_default(spec), gain_descriptor(spec, n))
+        for name in REFERENCE_PARAMS:
+            p = NODE_PARAM_BY_NAME[name]
+            self._declare(name, p.default_value(n), node_descriptor(p))
+        for p in safety.SAFETY_PARAMS:   # watchdog and limits (docs/safety.md), live
+            self._declare(p.name, p.default_value(n), safety_descriptor(p))
+        self._declare_timing(dt)
+
+        self._gain_names = tuple(s.name for s in specs)
+        self._tunable = frozenset(name for name in self._gain_names + REFERENCE_PARAMS
+                                  if name not in STRUCTURAL_GAINS)
+        values = self.current_values()
+        try:
+            self.law = make_controller(kind, values, dt)
+            self.sinusoid = make_reference(values, n)
+            self.safety_values = safety.check_safety_values(self.safety_mapping(), n, dt)
+        except ValueError as exc:
+            raise ValueError(f"{exc} (parameters not given take the paper's values for "
+                             f'{len(names_spec.default)} joints)') from None
+        self.joint_names = tuple(self.law.gains.joint_names)
+
+    # ------------------------------------------------------------------ declaration
+    def _declare(self, name, default, descriptor):
+        """Declare one parameter; an integer override of a double parameter is converted."""
+        # rclpy keeps the --ros-args / params-file values in _parameter_overrides and takes
+        # them at declaration. 'rate_hz: 1000' or 'effort_limit: [30, 30]' are integers in
+        # YAML, which rclpy would refuse for a double parameter.
+        node = self._node
+        overrides = getattr(node, '_parameter_overrides', None)
+        if isinstance(overrides, dict) and name in overrides:
+            expected = Parameter.Type.from_parameter_value(default)
+            overrides[name] = coerce_to_double(overrides[name], expected)
+        try:
+            return python_value(node.declare_parameter(name, default, descriptor).value)
+        except InvalidParameterValueException:
+            # Outside the descriptor's floating_point_range: say it the core's way.
+            value = python_value(overrides[name].value) if name in (overrides or {}) else None
+            raise ValueError(f'parameter {name!r} = {value!r} is out of range: must be '
+                             f'{descriptor.additional_constraints}') from None
+        except InvalidParameterTypeException as exc:
+            raise ValueError(f'parameter {name!r}: {exc}') from None
+
+    def _declare_node_param(self, name):
+        """Declare and check one of :data:`~aitsm_control.ros.parameters.NODE_PARAMS`."""
+        p = NODE_PARAM_BY_NAME[name]
+        return check_node_value(name, self._declare(name, p.default, node_descriptor(p)))
+
+    def _declare_choice(self, name, default, choices, description):
+        """Declare a read-only string parameter that must be one of ``choices``."""
+        value = self._declare(name, default, ParameterDescriptor(
+            description=description, read_only=True,
+            additional_constraints='one of: ' + ', '.join(choices)))
+        if value not in choices:
+            raise ValueError(f'parameter {name!r} = {value!r} is out of range: must be one '
+                             f'of: {", ".join(choices)}')
+        return value
+
+    def _declare_timing(self, dt):
+        """``executor``, ``timer`` and ``loop_spin_us`` (docs/performance.md)."""
+        self.executor_kind = self._declare_choice(
+            'executor', spinning.DEFAULT_EXECUTOR, spinning.EXECUTORS,
+            'Executor main() spins the node with: events = rclpy.experimental.EventsExecutor '
+            '(C++ dispatch, the lower jitter and CPU), single = rclpy SingleThreadedExecutor '
+            '(docs/performance.md).')
+        self.timer_kind = self._declare_choice(
+            'timer', DEFAULT_TIMER, TIMERS,
+            'What calls the tick with trigger: timer: loop = main() calls it at absolute '
+            'time.perf_counter deadlines between the executor callbacks, in the same '
+            'thread (steady time only; with use_sim_time the rclpy timer is used); ros = an '
+            'rclpy timer on the node clock (docs/performance.md).')
+        spin_us = self._declare('loop_spin_us', DEFAULT_LOOP_SPIN_US, ParameterDescriptor(
+            description='timer: loop: busy-poll the executor this long before each tick '
+            'instead of sleeping [us] (a tick on a CPU just woken from idle runs slower); '
+            f'0 = sleep to the deadline; default {DEFAULT_LOOP_SPIN_US:g}',
+            read_only=True, additional_constraints='0 <= loop_spin_us < 1e6 / rate_hz'))
+        if not 0.0 <= spin_us < dt * 1e6:
+            raise ValueError(f"parameter 'loop_spin_us' = {spin_us!r} is out of range: must "
+                             f'be in [0, {dt * 1e6:g}) (the period)')
+        self.loop_spin = spin_us * 1e-6
+
+    # ------------------------------------------------------------------ values
+    def current_values(self):
+        """``{name: value}`` of the gains and the reference parameters in force."""
+        return parameter_mapping(self._node.get_parameters(self._gain_names + REFERENCE_PARAMS))
+
+    def safety_mapping(self, changes=()):
+        """``{name: value}`` of the safety parameters in force, with ``changes`` applied."""
+        values = parameter_mapping(self._node.get_parameters(safety.SAFETY_PARAM_NAMES))
+        values.update(parameter_mapping(changes))
+        return values
+
+    # ------------------------------------------------------------------ live changes
+    def attach(self, loop):
+        """Send live changes to ``loop`` from now on; warn about overrides that apply to
+        nothing here."""
+        self._loop = loop
+        node = self._node
+        node.add_pre_set_parameters_callback(self.coerce)
+        node.add_on_set_parameters_callback(self.on_set)
+        log = node.get_logger()
+        overrides = getattr(node, '_parameter_overrides', None) or {}
+        unknown = sorted(k for k in overrides if not node.has_parameter(k))
+        if unknown:
+            log.warning(f'ignoring parameter(s) {", ".join(map(repr, unknown))}: not '
+                        f'parameters of controller_type {self.kind!r}')
+        ours = self._gain_names + REFERENCE_PARAMS + tuple(p.name for p in NODE_PARAMS)
+        if self._params_file_given and not any(name in overrides for name in ours):
+            log.warning(f'no entry of the params file applies to node '
+                        f"{node.get_fully_qualified_name()}: running with the paper's "
+                        'defaults. Its top-level key must match the node, e.g. '
+                        '"/**/controller:" for any namespace')
+
+    def coerce(self, parameters):
+        """Pre-set callback: integer values for double parameters become doubles."""
+        node = self._node
+        out = []
+        for p in parameters:
+            if node.has_parameter(p.name):
+                p = coerce_to_double(p, node.get_parameter(p.name).type_)
+            out.append(p)
+        return out
+
+    def on_set(self, parameters):
+        """On-set callback: validate a proposed set as a whole; stage it if valid."""
+        mine = [p for p in parameters if p.name in safety.SAFETY_PARAM_NAMES]
+        checked = None
+        if mine:
+            try:
+                checked = safety.check_safety_values(self.safety_mapping(mine), self.n_joints,
+                                                     self.dt)
+            except (ValueError, TypeError) as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+        ours = [p for p in parameters if p.name in self._tunable]
+        gains = reference = None
+        if ours:
+            values = self.current_values()
+            values.update(parameter_mapping(ours))
+            try:
+                gains = make_gains(self.kind, values, self.dt)
+                reference = SinusoidSource(make_reference(values, self.n_joints))
+            except (ValueError, TypeError) as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+        self._loop.stage(gains=gains, reference=reference, safety_values=checked)
+        for changed in (mine, ours):
+            if changed:
+                self._node.get_logger().info(
+                    'set ' + ', '.join(f'{p.name}={python_value(p.value)!r}' for p in changed)
+                    + '; in force from the next tick')
+        return SetParametersResult(successful=True)
