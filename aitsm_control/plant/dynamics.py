@@ -198,9 +198,14 @@ def _rhs(x0, x1, x2, x3, x4, x5, x6, x7, t, p, u1, u2, out):
     # spring/cable torque, eq. (3)
     ts1 = p[P_KP1] * (x4 - x0) + p[P_KD1] * (x6 - x2)
     ts2 = p[P_KP2] * (x5 - x1) + p[P_KD2] * (x7 - x3)
-    # disturbance tau_d and friction f
-    td1 = p[P_D01] + p[P_DA1] * math.sin(p[P_DW1] * t)
-    td2 = p[P_D02] + p[P_DA2] * math.sin(p[P_DW2] * t)
+    # disturbance tau_d and friction f; the sine only where it has an amplitude (adding
+    # 0 * sin(...) would give the same bits, at the cost of two sines per evaluation)
+    td1 = p[P_D01]
+    if p[P_DA1] != 0.0:
+        td1 += p[P_DA1] * math.sin(p[P_DW1] * t)
+    td2 = p[P_D02]
+    if p[P_DA2] != 0.0:
+        td2 += p[P_DA2] * math.sin(p[P_DW2] * t)
     f1 = p[P_FC1] * math.tanh(x2 / vs) + p[P_FV1] * x2
     f2 = p[P_FC2] * math.tanh(x3 / vs) + p[P_FV2] * x3
     # link side, eq. (2): M ddq = tau_s - tau_d - C dq - g - f
@@ -300,7 +305,9 @@ def measure_batch(x, noise, res, qm, dqm, dt, first):
             qm[b, j] = v
 
 
-@njit(cache=True)
+# error_model='numpy': no division-by-zero checks in the hot loop (the parameters are
+# validated positive); the arithmetic, and so every result, is unchanged.
+@njit(cache=True, error_model='numpy')
 def tick_batch(x, tick, dt, nsub, cmd, buf, delay, lim, p, noise, res, qm, dqm, eff):
     """One control tick for B arms: clamp, delay, RK4-integrate, measure.
 
