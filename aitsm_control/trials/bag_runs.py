@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from aitsm_control.control.state_layout import decode_state, parse_labels
+from aitsm_control.control.timing import LATE_THRESHOLD_S
 from aitsm_control.core.params_file import load_params_file
 from aitsm_control.recording import bag_io
 from aitsm_control.trials.report import RunRecord
@@ -45,8 +46,6 @@ STATE_TYPE = 'std_msgs/msg/Float64MultiArray'
 DIAGNOSTICS_TYPE = 'diagnostic_msgs/msg/DiagnosticArray'
 #: Name of the simulator's DiagnosticStatus with the lockstep counters.
 LOCKSTEP_STATUS = 'simulator: lockstep'
-#: A tick is late when its period exceeds the nominal one by more than this [s] (as the node).
-LATE_THRESHOLD_S = 0.5e-3
 #: Series copied from controller/state into the run record.
 _SERIES = ('q', 'qd', 'tau', 'theta', 'k_hat', 'rho3_hat', 's')
 _TIMING = ('stamp', 'period', 'compute', 'late_ticks')
