@@ -1,0 +1,246 @@
+"""Scoring one gain set over a scenario set: the two objectives of ``tune``.
+
+For a law and a gain set, every run of the scenario set is simulated on every arm of the
+arm set (the simulated arm, and with ``--robust P`` also arms with perturbed parameters)
+and scored over its metric window (the last period, as the paper's tables):
+
+- **tracking** [deg]: the mean over runs and joints of the RMSE of the measured joint angle;
+  the mean MAXE is reported beside it;
+- **smoothness** [N m]: the mean over runs and joints of the chattering index, the RMS of
+  the tick-to-tick change of the command.
+
+Over an arm set each objective is its worst case over the arms, so that gains are not
+chosen for one model of the arm alone.
+
+A run that diverges, stops tracking (MAXE above half the amplitude), holds the command at
+the effort limit on more than :data:`SATURATION_SHARE` of its ticks, or gives a non-finite
+value scores :data:`PENALTY` on both objectives, a large finite number: a study never sees
+NaN, and the sampler learns to avoid the region.
+
+This module never imports rclpy.
+"""
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..trials.report import LOST_TRACKING_AMPLITUDE_SHARE, LOST_TRACKING_SATURATION_SHARE
+from ..trials.scenarios import select_runs
+
+#: Objective value of a failed run, on both objectives [deg], [N m].
+PENALTY = 1000.0
+#: Largest share of a run's scored ticks at the effort limit before it counts as failed.
+SATURATION_SHARE = LOST_TRACKING_SATURATION_SHARE
+#: Arm parameters ``--robust`` perturbs; a link's inertia follows its mass.
+ROBUST_FIELDS = ('link_masses', 'coulomb_friction', 'viscous_friction', 'cable_stiffness',
+                 'motor_inertia')
+
+
+def _run_metrics():
+    """The compiled closed loop's ``run_metrics``, else the per-tick offline run."""
+    try:
+        from ..simulation.closed_loop import run_metrics
+    except ImportError:  # pragma: no cover - before the compiled loop
+        return offline_metrics
+    return run_metrics
+
+
+def offline_metrics(spec, controller_params, arm_params):
+    """The metrics of ``run_metrics`` from the per-tick offline run (slower, same numbers).
+
+    Parameters
+    ----------
+    spec : RunSpec
+    controller_params : mapping
+    arm_params : ArmParams
+
+    Returns
+    -------
+    dict
+        ``rmse_deg``, ``maxe_deg``, ``chattering`` [N m], ``effort_rms`` [N m],
+        ``saturated_fraction``: (2,) ndarrays over the metric window; ``finite``,
+        ``diverged`` (bool), ``ticks`` (int).
+    """
+    from ..core import trial_metrics
+    from ..trials.offline import run_offline
+
+    record = run_offline(spec, controller_params, arm_params)
+    s = record.series
+    start, stop = spec.window_s
+    with np.errstate(invalid='ignore', over='ignore'):
+        metrics = {k: np.asarray(v, dtype=float) for k, v in
+                   trial_metrics(s['t'], s['q'], s['qd'], s['tau'], start, stop).items()}
+        mask = (s['t'] >= start) & (s['t'] < stop)
+        limit = np.asarray(record.meta['effort_limit'], dtype=float)
+        metrics['saturated_fraction'] = np.mean(np.abs(s['tau'][mask]) >= limit * (1 - 1e-9),
+                                                axis=0)
+    finite = bool(np.all(np.isfinite(s['tau'])) and np.all(np.isfinite(s['q_true'])))
+    metrics.update(finite=finite, diverged=not finite, ticks=len(s['t']))
+    return metrics
+
+
+def scenario_set(kind, periods=None, scenarios=None, period_scale=None):
+    """The runs of the paper's matrix for one law, optionally with every period scaled.
+
+    Parameters
+    ----------
+    kind : {'aitsm', 'itsm'}
+    periods, scenarios : iterable, optional
+        Filters of :func:`~aitsm_control.trials.scenarios.select_runs` (default: all:
+        T = 40, 30, 20 s with no payload and 0.5 kg at T = 40 s).
+    period_scale : float, optional
+        Multiply the period of every run (short runs for tests; not the paper's runs).
+
+    Returns
+    -------
+    tuple of RunSpec
+    """
+    specs = select_runs([kind], periods, scenarios)
+    if period_scale is not None:
+        specs = tuple(dataclasses.replace(s, period_s=s.period_s * float(period_scale))
+                      for s in specs)
+    return specs
+
+
+def robust_arms(arm_params, spread, count, seed=0):
+    """The arm set: the arm itself, then ``count`` arms with seeded scaled parameters.
+
+    Parameters
+    ----------
+    arm_params : ArmParams
+    spread : float
+        P in [0, 1): each of :data:`ROBUST_FIELDS`, per joint, is multiplied by a factor
+        drawn uniformly from [1 - P, 1 + P]; each link's inertia by its mass's factor.
+    count : int
+        Number of perturbed arms (0 with ``spread == 0``).
+    seed : int
+        Seed of ``numpy.random.default_rng``: the same arms on every machine and run.
+
+    Returns
+    -------
+    list of (ArmParams, dict)
+        Each arm with its factors ``{field: [f1, f2]}`` (empty for the arm itself).
+    """
+    arms = [(arm_params, {})]
+    if spread <= 0.0 or count <= 0:
+        return arms
+    rng = np.random.default_rng(seed)
+    for _ in range(count):
+        factors = {name: rng.uniform(1.0 - spread, 1.0 + spread, 2).tolist()
+                   for name in ROBUST_FIELDS}
+        changes = {name: tuple(float(v) * f for v, f in
+                               zip(getattr(arm_params, name), factors[name], strict=True))
+                   for name in ROBUST_FIELDS}
+        changes['link_inertias'] = tuple(
+            float(v) * f for v, f in zip(arm_params.link_inertias, factors['link_masses'],
+                                         strict=True))
+        arms.append((arm_params.replace(**changes), factors))
+    return arms
+
+
+@dataclass
+class Evaluation:
+    """The score of one gain set.
+
+    Attributes
+    ----------
+    tracking : float
+        Worst case over the arms of the mean RMSE over runs and joints [deg], or
+        :data:`PENALTY`.
+    smoothness : float
+        Worst case over the arms of the mean chattering index [N m], or :data:`PENALTY`.
+    maxe : float
+        Worst case over the arms of the mean MAXE [deg], or :data:`PENALTY`.
+    failure : str
+        Empty, or why the set was penalised (the first failed run and the rule).
+    runs : list of dict
+        Per run and arm: ``run``, ``arm`` (0 = the arm itself), ``rmse_deg``,
+        ``maxe_deg``, ``chattering``, ``saturated_fraction`` (lists per joint).
+    """
+
+    tracking: float
+    smoothness: float
+    maxe: float
+    failure: str = ''
+    runs: list = field(default_factory=list)
+
+    @property
+    def penalized(self):
+        """Whether the set failed a run (its objectives are the penalty)."""
+        return bool(self.failure)
+
+    @property
+    def values(self):
+        """``(tracking, smoothness)``: what the study minimises."""
+        return (self.tracking, self.smoothness)
+
+
+def _failure(spec, metrics):
+    """Why one run counts as failed, or ''."""
+    if not metrics['finite']:
+        return f'{spec.name}: non-finite command or state'
+    if metrics['diverged']:
+        return f'{spec.name}: diverged'
+    values = [metrics[k] for k in ('rmse_deg', 'maxe_deg', 'chattering', 'saturated_fraction')]
+    if not all(np.all(np.isfinite(v)) for v in values):
+        return f'{spec.name}: a non-finite metric'
+    amplitude = np.asarray(spec.amplitude_deg, dtype=float)
+    maxe = np.asarray(metrics['maxe_deg'], dtype=float)
+    if np.any(maxe > LOST_TRACKING_AMPLITUDE_SHARE * amplitude):
+        return (f'{spec.name}: lost tracking (MAXE {np.max(maxe):.3g} deg, more than '
+                f'{LOST_TRACKING_AMPLITUDE_SHARE:g} of the amplitude)')
+    sat = np.asarray(metrics['saturated_fraction'], dtype=float)
+    if np.any(sat > SATURATION_SHARE):
+        return (f'{spec.name}: at the effort limit on {100 * np.max(sat):.1f}% of the ticks '
+                f'(more than {100 * SATURATION_SHARE:g}%)')
+    return ''
+
+
+def evaluate(params, specs, arms, run_metrics=None):
+    """Score one full parameter mapping over a scenario set and an arm set.
+
+    Parameters
+    ----------
+    params : mapping
+        ``ros__parameters`` of the law (every parameter the law needs).
+    specs : sequence of RunSpec
+        The scenario set, all of one law.
+    arms : sequence of ArmParams, or of (ArmParams, factors)
+        The arm set (:func:`robust_arms`).
+    run_metrics : callable, optional
+        ``run_metrics(spec, params, arm) -> dict`` (default: the compiled closed loop).
+
+    Returns
+    -------
+    Evaluation
+        Stops at the first failed run. A gain set the law refuses (``ValueError``) is a
+        failure too, with the refusal as its reason.
+    """
+    run_metrics = run_metrics or _run_metrics()
+    arms = [a[0] if isinstance(a, tuple) else a for a in arms]
+    runs = []
+    per_arm = []
+    for index, arm in enumerate(arms):
+        rmse, maxe, chat = [], [], []
+        for spec in specs:
+            try:
+                metrics = run_metrics(spec, params, arm)
+            except ValueError as exc:
+                return Evaluation(PENALTY, PENALTY, PENALTY, f'refused: {exc}', runs)
+            failure = _failure(spec, metrics)
+            entry = {'run': spec.name, 'arm': index}
+            for key in ('rmse_deg', 'maxe_deg', 'chattering', 'saturated_fraction'):
+                entry[key] = [float(v) if math.isfinite(v) else None
+                              for v in np.asarray(metrics[key], dtype=float)]
+            runs.append(entry)
+            if failure:
+                where = f' (arm {index})' if index else ''
+                return Evaluation(PENALTY, PENALTY, PENALTY, failure + where, runs)
+            rmse.append(metrics['rmse_deg'])
+            maxe.append(metrics['maxe_deg'])
+            chat.append(metrics['chattering'])
+        per_arm.append((float(np.mean(rmse)), float(np.mean(chat)), float(np.mean(maxe))))
+    worst = np.max(np.array(per_arm), axis=0)
+    return Evaluation(float(worst[0]), float(worst[1]), float(worst[2]), '', runs)
