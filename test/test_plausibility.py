@@ -1,0 +1,177 @@
+"""control.plausibility: envelope, jump and reference rules, faults and re-acquisition."""
+
+import doctest
+import math
+
+import numpy as np
+import pytest
+
+from aitsm_control.control import plausibility
+from aitsm_control.control.plausibility import (
+    DEFAULT_ENCODER_STEP_RAD,
+    DEFAULT_ENVELOPE_RAD,
+    FAULTED,
+    RECOVERED,
+    PlausibilityChecker,
+    PlausibilityLimits,
+)
+
+DT = 0.001
+
+
+def checker(**overrides):
+    return PlausibilityChecker(PlausibilityLimits.default(2, **overrides), ['j1', 'j2'])
+
+
+def test_default_limits():
+    lim = PlausibilityLimits.default(2)
+    np.testing.assert_array_equal(lim.position_min, [-4 * math.pi] * 2)
+    np.testing.assert_array_equal(lim.position_max, [4 * math.pi] * 2)
+    np.testing.assert_array_equal(lim.max_velocity, [20.0, 20.0])
+    np.testing.assert_allclose(lim.encoder_step, [math.radians(0.045)] * 2, rtol=1e-15)
+    assert (lim.implausible_limit, lim.recovery_points) == (5, 10)
+
+
+def test_envelope():
+    c = checker()
+    assert c.check(np.array([DEFAULT_ENVELOPE_RAD, -DEFAULT_ENVELOPE_RAD]), 0.0) is None
+    reason = c.check(np.array([0.0, 1e6]), 1.0)
+    assert reason == 'j2 q = 1e+06 rad outside [-12.57, 12.57]'
+    assert (c.dropped, c.consecutive) == (1, 1)
+    # An infinite side is no bound: a continuous joint.
+    c = checker(position_max=[math.inf, 1.0])
+    assert c.check(np.array([1e6, 0.0]), 0.0) is None
+
+
+def test_jump_allowance_by_hand():
+    # Allowance max_velocity * dt + encoder_step = 2 * 0.01 + 0.001 = 0.021 rad in 10 ms.
+    c = checker(max_velocity=2.0, encoder_step=0.001)
+    assert c.check(np.array([0.0, 0.0]), 0.0) is None
+    assert c.check(np.array([0.021, -0.021]), 0.01) is None
+    reason = c.check(np.array([0.021 + 0.0211, 0.0]), 0.02)
+    assert reason.startswith('j1 jumped 0.0211 rad in 10 ms') and 'j2' not in reason
+    # Dropped points leave the reference where it was: 30 ms after it, 0.061 rad is fine.
+    assert c.check(np.array([0.021 + 0.061, -0.021]), 0.04) is None
+
+
+def test_encoder_count_at_rest_is_plausible():
+    # One count back and forth within one sample of 1 ms at standstill: the encoder step.
+    c = checker()
+    q = np.array([0.1, 0.2])
+    assert c.check(q, 0.0) is None
+    for k in range(1, 50):
+        step = DEFAULT_ENCODER_STEP_RAD * (k % 2)
+        assert c.check(q + step, k * DT) is None
+    assert c.dropped == 0
+
+
+def test_fault_after_a_run_and_recovery_after_plausible_points():
+    c = checker()
+    q = np.array([0.1, -0.1])
+    assert c.check(q, 0.0) is None
+    events = []
+    for k in range(1, 5):
+        assert c.check(np.array([1e6, 1e6]), k * DT) is not None
+        events.append(c.last_event)
+    assert events == [None] * 4 and not c.faulted
+    c.check(np.array([1e6, 1e6]), 5 * DT)
+    assert c.faulted and c.last_event == FAULTED and c.faults == 1
+    c.check(np.array([1e6, 1e6]), 6 * DT)
+    assert c.last_event is None and c.faults == 1
+    # The real driver is back: plausible points are accepted (None) but the fault holds
+    # for recovery_points of them in a row.
+    for k in range(7, 16):
+        assert c.check(q, k * DT) is None
+        assert c.faulted
+    assert c.check(q, 16 * DT) is None
+    assert not c.faulted and c.last_event == RECOVERED and c.recoveries == 1
+    assert c.dropped == 6 and c.consecutive == 0
+
+
+def test_a_bad_first_sample_does_not_lock_out_the_real_driver():
+    # The first sample is plausible on its own but wrong (10 rad); the real samples then all
+    # jump from it. After a fault, the real ones (a chain plausible among themselves)
+    # become the reference: accepted again, fault over.
+    c = checker()
+    assert c.check(np.array([10.0, 10.0]), 0.0) is None
+    accepted = []
+    for k in range(1, 40):
+        q = np.array([0.1 + 0.001 * k, -0.1])
+        accepted.append(c.check(q, k * DT) is None)
+    first = accepted.index(True)
+    assert first == 9  # the 10th real sample closes a chain of recovery_points = 10
+    assert all(accepted[first:])
+    assert c.reacquired == 1 and c.faults == 1 and c.recoveries == 1 and not c.faulted
+
+
+def test_a_short_burst_of_consistent_bogus_points_is_not_taken_up():
+    # Bogus points between real ones never form a long enough chain: the real ones keep
+    # being accepted, the bogus ones dropped, and the reference never moves to them.
+    c = checker()
+    real = np.array([0.1, -0.1])
+    assert c.check(real, 0.0) is None
+    for k in range(1, 200, 2):
+        assert c.check(np.array([5.0, 5.0]), k * DT) is not None   # a second publisher
+        assert c.check(real, (k + 1) * DT) is None
+    assert c.reacquired == 0 and c.faults == 0
+    assert c.dropped == 100
+
+
+def test_two_disagreeing_sources_without_the_real_one_stay_faulted():
+    c = checker()
+    assert c.check(np.array([0.0, 0.0]), 0.0) is None
+    for k in range(1, 200):
+        bogus = np.array([5.0, 5.0]) if k % 2 else np.array([-5.0, -5.0])
+        assert c.check(bogus, k * DT) is not None
+    assert c.faulted and c.faults == 1 and c.reacquired == 0
+
+
+def test_reference_rules():
+    c = checker(max_velocity=1.0, max_acceleration=10.0)
+    assert c.check(np.zeros(2), 0.0, np.array([1.0, -1.0]), np.array([10.0, 0.0])) is None
+    reason = c.check(np.zeros(2), DT, np.array([0.5, 1.5]), np.zeros(2))
+    assert reason == 'j2 velocity 1.5 rad/s beyond max_velocity 1'
+    reason = c.check(np.zeros(2), 2 * DT, np.zeros(2), np.array([-11.0, 0.0]))
+    assert reason == 'j1 acceleration -11 rad/s^2 beyond max_acceleration 10'
+    # A reference of 1e6 rad for 5 ms, then sane again: five drops (a fault), the sane
+    # points are plausible from the last accepted one.
+    for k in range(3, 8):
+        assert c.check(np.full(2, 1e6), k * DT) is not None
+    assert c.faulted
+    for k in range(8, 18):
+        assert c.check(np.zeros(2), k * DT) is None
+    assert not c.faulted
+
+
+def test_sample_check_form_takes_the_stamp_in_ns():
+    c = checker(max_velocity=1.0, encoder_step=0.0)
+    assert c(np.zeros(2), 1_000_000_000) is None
+    assert c(np.array([0.0011, 0.0]), 1_001_000_000) is not None   # 1.1 rad/s over 1 ms
+    assert c(np.array([0.0019, 0.0]), 1_002_000_000) is None       # 0.95 rad/s over 2 ms
+
+
+def test_forget_checks_only_the_envelope_next():
+    c = checker()
+    assert c.check(np.zeros(2), 0.0) is None
+    c.forget()
+    assert c.check(np.array([5.0, -5.0]), DT) is None
+
+
+@pytest.mark.parametrize('overrides, message', [
+    ({'position_min': [1.0, 0.0], 'position_max': [0.0, 1.0]}, 'must be below position_max'),
+    ({'max_velocity': [0.0, 1.0]}, "'max_velocity'.*> 0"),
+    ({'max_velocity': [math.inf, 1.0]}, "'max_velocity'.*finite"),
+    ({'encoder_step': -1.0}, "'encoder_step'.*>= 0"),
+    ({'position_min': [math.nan, 0.0]}, 'NaN is not a limit'),
+    ({'max_velocity': [1.0, 1.0, 1.0]}, 'one value per joint'),
+    ({'implausible_limit': 0}, "'implausible_limit'.*integer >= 1"),
+    ({'recovery_points': 2.5}, "'recovery_points'.*integer >= 1"),
+])
+def test_bad_limits_are_refused(overrides, message):
+    with pytest.raises(ValueError, match=message):
+        PlausibilityLimits.default(2, **overrides)
+
+
+def test_docstring_examples():
+    result = doctest.testmod(plausibility)
+    assert result.attempted > 0 and result.failed == 0
