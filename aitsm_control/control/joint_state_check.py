@@ -4,6 +4,10 @@ A driver's ``sensor_msgs/JointState`` may list more joints than the controller d
 order. :class:`JointStateSelector` picks the controlled joints by name and refuses a message
 that would feed the law garbage:
 
+- it lists far more names than the controller drives (more than ``max_names``, by default
+  :func:`default_max_names`): checked first, on the length alone, so that a flood of
+  huge messages costs a comparison each. :func:`joint_state_name_count` reads the count
+  from the serialized message, before it is deserialized (a raw subscription);
 - a controlled joint is missing;
 - a name appears twice;
 - ``position`` does not have one entry per name, or ``velocity`` / ``effort`` are neither
@@ -25,8 +29,49 @@ array([0.1, 0.2])
 """
 
 import math
+import struct
 
 import numpy as np
+
+
+def default_max_names(n_joints):
+    """Most names a JointState may list for a controller of ``n_joints`` joints.
+
+    ``max(256, 8 n)``: a whole humanoid with hands (some 70 joints) passes, a message of
+    thousands of names does not (10 000 names take about 1.1 ms to deserialize in rclpy,
+    longer than the 1 ms tick).
+    """
+    return max(256, 8 * int(n_joints))
+
+
+def joint_state_name_count(data):
+    """Number of names of a CDR-serialized ``sensor_msgs/JointState``, from its first bytes.
+
+    Reads the encapsulation header, the ``header`` (stamp, ``frame_id``) and the length of
+    the ``name`` sequence: a few bytes, whatever the message's size, so a raw subscription
+    can drop an oversized message before deserializing it.
+
+    Parameters
+    ----------
+    data : bytes-like
+        The serialized message (plain CDR, little or big endian).
+
+    Returns
+    -------
+    int or None
+        The count, or None if ``data`` is too short or not plain CDR.
+    """
+    if len(data) < 20 or data[0] != 0 or data[1] not in (0, 1):
+        return None
+    order = '<' if data[1] == 1 else '>'
+    # After the 4-byte encapsulation: stamp (int32 sec, uint32 nanosec), frame_id (uint32
+    # length with its terminating NUL, then the bytes), then name's uint32 count, aligned
+    # to 4 from the start of the payload.
+    (frame_len,) = struct.unpack_from(order + 'I', data, 12)
+    offset = 4 + ((12 + frame_len + 3) & ~3)
+    if offset + 4 > len(data):
+        return None
+    return struct.unpack_from(order + 'I', data, offset)[0]
 
 
 class JointStateRejected(ValueError):
@@ -40,6 +85,8 @@ class JointStateSelector:
     ----------
     joint_names : sequence of str
         Controlled joints, in the law's order.
+    max_names : int, optional
+        Most names a message may have; default :func:`default_max_names`.
 
     Notes
     -----
@@ -47,10 +94,15 @@ class JointStateSelector:
     same names every time, so the per-message cost is a comparison and a gather.
     """
 
-    def __init__(self, joint_names):
+    def __init__(self, joint_names, max_names=None):
         self.joint_names = tuple(joint_names)
         if not self.joint_names or len(set(self.joint_names)) != len(self.joint_names):
             raise ValueError(f'joint_names {list(self.joint_names)!r}: expected distinct names')
+        n = len(self.joint_names)
+        self.max_names = default_max_names(n) if max_names is None else int(max_names)
+        if self.max_names < n:
+            raise ValueError(f'max_names = {max_names!r}: must be at least the number of '
+                             f'controlled joints ({n})')
         self._cached_names = None
         self._cached_index = None
 
@@ -89,6 +141,8 @@ class JointStateSelector:
             Saying which rule the message breaks.
         """
         n_names = len(names)
+        if n_names > self.max_names:
+            raise JointStateRejected(self._too_many(n_names))
         if len(position) != n_names:
             raise JointStateRejected(f'position has {len(position)} entries for {n_names} '
                                      'names')
@@ -103,6 +157,31 @@ class JointStateSelector:
                    if not math.isfinite(v)]
             raise JointStateRejected(f'non-finite position {", ".join(bad)}')
         return q
+
+    def _too_many(self, n_names):
+        return (f'{n_names} names, more than max_names {self.max_names} for '
+                f'{len(self.joint_names)} controlled joints: dropped unread')
+
+    def check_serialized(self, data):
+        """Why a serialized JointState must be dropped before it is deserialized, or None.
+
+        Parameters
+        ----------
+        data : bytes-like
+            The CDR bytes of a ``sensor_msgs/JointState`` (a raw subscription's message).
+
+        Returns
+        -------
+        str or None
+            A reason for a message with more than ``max_names`` names or one that is not
+            plain CDR; None if it may be deserialized.
+        """
+        count = joint_state_name_count(data)
+        if count is None:
+            return f'not a CDR JointState ({len(data)} bytes)'
+        if count > self.max_names:
+            return self._too_many(count)
+        return None
 
     def effort(self, names, effort):
         """Efforts of the controlled joints from a message :meth:`select` accepted.
