@@ -352,3 +352,66 @@ def test_cli_offline_single_run_writes_consistent_outputs(tmp_path):
         png = out / f'one_T20_{kind}.png'
         assert png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n', png
         assert f'({png.name})' in report
+
+
+# ----------------------------------------------------------------------------- --out
+
+
+@pytest.fixture
+def tmpfs(tmp_path):
+    """Mount a tmpfs with the given options (root only); unmounted after the test."""
+    mounted = []
+
+    def mount(options):
+        point = tmp_path / f'fs{len(mounted)}'
+        point.mkdir()
+        if os.geteuid() != 0 or subprocess.run(
+                ['mount', '-t', 'tmpfs', '-o', options, 'tmpfs', str(point)],
+                capture_output=True).returncode != 0:
+            pytest.skip('needs root to mount a tmpfs')
+        mounted.append(point)
+        return point
+
+    yield mount
+    for point in mounted:
+        subprocess.run(['umount', str(point)], check=False)
+
+
+def _bad_out(out, capsys, *extra):
+    with pytest.raises(SystemExit) as exc:
+        main(['--out', str(out), '--period', '20', '--controller', 'aitsm', '--no-plots',
+              *extra])
+    assert exc.value.code == 2
+    captured = capsys.readouterr()
+    assert 'run(s)' not in captured.out   # stopped before the first run
+    return captured.err
+
+
+def test_out_under_a_file_exits_2_before_any_run(tmp_path, capsys):
+    (tmp_path / 'f').write_text('x')
+    err = _bad_out(tmp_path / 'f' / 'out', capsys)
+    assert f'--out {tmp_path}/f/out: cannot write there: Not a directory' in err
+    assert 'exists and is not a directory' in _bad_out(tmp_path / 'f', capsys)
+
+
+@pytest.mark.skipif(not sys.platform.startswith('linux'), reason='/proc is Linux')
+def test_out_in_proc_exits_2(capsys):
+    assert '--out /proc/x: cannot write there' in _bad_out(Path('/proc/x'), capsys)
+
+
+def test_read_only_out_exits_2(tmp_path, tmpfs, capsys):
+    if os.geteuid() == 0:
+        out = tmpfs('ro,size=1m')
+    else:
+        out = tmp_path / 'ro'
+        out.mkdir(mode=0o500)
+    assert f'--out {out}: cannot write there:' in _bad_out(out, capsys)
+
+
+def test_full_disk_out_exits_2(tmpfs, capsys):
+    out = tmpfs('size=64k')
+    err = _bad_out(out / 'trial', capsys)
+    assert f'--out {out}/trial: 0.1 MiB free, the outputs need about 16 MiB' in err
+    # The node modes also need room for their bags: 1 MiB per simulated second (40 s).
+    err = _bad_out(out / 'trial', capsys, '--mode', 'lockstep')
+    assert 'the outputs need about 56 MiB' in err

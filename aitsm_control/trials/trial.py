@@ -24,8 +24,11 @@ Both node modes record one rosbag2 bag per run into ``DIR/bags/<run>`` (logs in
 so ``report DIR/bags`` gives the same tables. See ``docs/trials.md``.
 
 Writes into DIR (created if missing; the outputs of an earlier trial there are
-overwritten): ``results.json``, ``report.md`` and PNG figures. Exit status: 0 done, 1 a run
-failed, 2 bad arguments or parameter files.
+overwritten): ``results.json``, ``report.md`` and PNG figures. DIR is checked before the
+first run: it must be writable and have room for the outputs (about 16 MiB, plus some
+1 MiB per simulated second of bags in the node modes, 3 MiB with ``--record all``).
+Exit status: 0 done, 1 a run failed, 2 bad arguments, parameter files or output
+directory.
 
 Examples
 --------
@@ -41,19 +44,59 @@ Examples
 import argparse
 import dataclasses
 import os
+import shutil
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 from aitsm_control.core import CONTROLLER_KINDS, load_params_file, trial_metrics
 from aitsm_control.plant import load_simulator_params
-from aitsm_control.trials.offline import _check_consistent, default_jobs, run_matrix
+from aitsm_control.trials.offline import check_consistent, default_jobs, run_matrix
 from aitsm_control.trials.report import LABELS, write_report
 from aitsm_control.trials.scenarios import MATRIX_PERIODS_S, SCENARIOS, RunSpec, select_runs
 
 PACKAGE = 'aitsm_control'
 MODES = ('offline', 'lockstep', 'realtime')
 DEFAULT_CONFIG_FILES = {'aitsm': 'aitsm.yaml', 'itsm': 'itsm.yaml', 'simulator': 'simulator.yaml'}
+
+
+#: Room the outputs need besides bags [bytes]: results.json, report.md and the figures
+#: take about 2 MB for the whole matrix.
+OUTPUT_BYTES = 16 * 2**20
+#: Bag bytes per simulated second of one run, by --record (the lockstep matrix records
+#: 310 MB of controller/state for 520 s; 'all' records about three times as much).
+BAG_BYTES_PER_S = {'state': 2**20, 'all': 3 * 2**20}
+
+
+def check_output_dir(path, needed_bytes):
+    """Make sure ``path`` is a directory ``trial`` can write ``needed_bytes`` into.
+
+    Creates it (and its parents) if missing, writes and removes a probe file, and compares
+    the free space with ``needed_bytes``: all before any run starts, so that a bad
+    ``--out`` costs nothing.
+
+    Returns
+    -------
+    str or None
+        Why not (naming the path and the problem), or None.
+    """
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        return f'--out {path}: exists and is not a directory'
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=path, prefix='.trial-probe-') as probe:
+            probe.write(b'trial')
+            probe.flush()
+            os.fsync(probe.fileno())
+        free = shutil.disk_usage(path).free
+    except OSError as exc:
+        return f'--out {path}: cannot write there: {exc.strerror or exc}'
+    if free < needed_bytes:
+        return (f'--out {path}: {free / 2**20:.1f} MiB free, the outputs need about '
+                f'{needed_bytes / 2**20:.0f} MiB')
+    return None
 
 
 def find_config_file(name):
@@ -281,8 +324,6 @@ def main(argv=None):
         jobs = args.jobs
     if jobs < 1:
         parser.error(f'--jobs {jobs}: must be >= 1')
-    if args.out.exists() and not args.out.is_dir():
-        parser.error(f'--out {args.out}: exists and is not a directory')
 
     kinds = sorted({s.controller for s in specs}, key=CONTROLLER_KINDS.index)
     paths = {}
@@ -295,12 +336,20 @@ def main(argv=None):
         arm_params = load_simulator_params(paths['simulator'])
         if args.mode != 'offline':
             for kind in kinds:
-                _check_consistent(RunSpec(kind, 'one', 1.0), controller_params[kind],
+                check_consistent(RunSpec(kind, 'one', 1.0), controller_params[kind],
                                   arm_params)
     except (FileNotFoundError, ValueError) as exc:
         parser.error(str(exc))
 
     total_s = sum(s.duration_s for s in specs)
+    # The output directory last: every other argument is checked before it is created.
+    needed = OUTPUT_BYTES
+    if args.mode != 'offline':
+        record = args.record or ('state' if args.mode == 'lockstep' else 'all')
+        needed += BAG_BYTES_PER_S[record] * total_s
+    problem = check_output_dir(args.out, needed)
+    if problem:
+        parser.error(problem)
     jobs = min(jobs, len(specs))
     print(f'{len(specs)} run(s), {total_s:g} s simulated, {jobs} job(s), mode {args.mode}; '
           f'output in {args.out}', flush=True)
@@ -332,9 +381,14 @@ def main(argv=None):
               'jobs': jobs}
     if args.mode != 'offline':
         timing.update(_node_timing(records, wall))
-    written = write_report(records, args.out, args.mode,
-                           _config(paths, controller_params, arm_params, specs), timing,
-                           plots=not args.no_plots)
+    try:
+        written = write_report(records, args.out, args.mode,
+                               _config(paths, controller_params, arm_params, specs), timing,
+                               plots=not args.no_plots)
+    except OSError as exc:  # the disk filled up or went away during the runs
+        print(f'{parser.prog}: error: writing the outputs into {args.out} failed: '
+              f'{exc.strerror or exc} ({exc.filename or args.out})', file=sys.stderr)
+        return 1
     out_paths = written['paths']
     print(f'wrote {out_paths["results"]}, {out_paths["report"]} and '
           f'{len(out_paths["plots"])} plot(s)')
