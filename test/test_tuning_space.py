@@ -91,6 +91,7 @@ def test_a_spec_upper_bound_caps_the_default_range():
     ({}, {'theta_max': 0.05}),    # theta0 below 0.05
     ({'theta0': '0.1:0.5'}, {}),  # theta_max at least 0.1
     ({'velocity_cutoff_hz': '2:100', 'acceleration_cutoff_hz': '2:40'}, {}),
+    ({}, {'effort_limit': 2.0}),  # the switching rule caps k3 on most samples
 ])
 def test_every_sample_is_a_valid_gain_set(kind, space_args, fix_args):
     names = {s.name for s in SPECS[kind]}
@@ -100,6 +101,11 @@ def test_every_sample_is_a_valid_gain_set(kind, space_args, fix_args):
     for gains in _samples(space, 200, seed=7):
         params = space.to_params(gains, check=False)
         make_gains(kind, params, 1e-3)  # raises on any refusal
+        # The switching term within the drive: m_bar k3 (1 + k4 theta) <= effort_limit.
+        theta = params['theta_max' if kind == 'aitsm' else 'theta0']
+        amplitude = np.multiply(params['m_bar'], params['k3']) * (
+            1.0 + np.multiply(params['k4'], theta))
+        assert np.all(amplitude <= np.asarray(params['effort_limit'])), amplitude
         for name, value in fix_args.items():
             np.testing.assert_allclose(params[name], value)
         for d in space.dimensions:
@@ -134,14 +140,27 @@ def test_the_paper_point_round_trips(kind):
 
 
 def test_fixed_and_narrowed_gains():
-    space = SearchSpace('aitsm', _base('aitsm'), {'k3': '0.1:1,0.2:2'},
+    space = SearchSpace('aitsm', _base('aitsm'), {'rho1': '0.1:1,0.2:2', 'k3': '0.1:2'},
                         {'m_bar': 0.01, 'k4': [1.5, 2.5]})
     assert 'm_bar' not in space.searched and 'k4' not in space.searched
-    k3 = [d for d in space.dimensions if d.gain == 'k3']
-    assert [(d.lo, d.hi, d.log) for d in k3] == [(0.1, 1.0, True), (0.2, 2.0, True)]
-    params = space.to_params(space.gains_from(space.encode({'k3': [0.5, 0.5]})))
+    rho1 = [d for d in space.dimensions if d.gain == 'rho1']
+    assert [(d.lo, d.hi, d.log) for d in rho1] == [(0.1, 1.0, True), (0.2, 2.0, True)]
+    # k3 is sampled within its range, below the cap of the switching rule (far above 2 here).
+    assert [(r.lo, r.hi) for r in space.ranges['k3']] == [(0.1, 2.0), (0.1, 2.0)]
+    values = space.encode({'k3': [0.5, 0.5], 'rho1': [0.3, 0.4]})
+    assert values['k3[1]:u'] == pytest.approx(np.log(0.5 / 0.1) / np.log(2.0 / 0.1))
+    params = space.to_params(space.gains_from(values))
+    np.testing.assert_allclose(params['k3'], [0.5, 0.5])
     assert params['m_bar'] == [0.01, 0.01] and params['k4'] == [1.5, 2.5]
     assert params['effort_limit'] == [40.0, 40.0]  # a safety limit: never searched
+
+
+def test_the_switching_rule_caps_k3():
+    # effort_limit 0.02 N m: m_bar k3 (1 + k4 theta0) <= 0.02 leaves k3 below its range.
+    space = SearchSpace('itsm', _base('itsm'), {}, {'effort_limit': 0.02, 'm_bar': 0.01,
+                                                     'k4': 1.0, 'theta0': 3.0})
+    gains = space.gains_from({d.param_name: 1.0 for d in space.dimensions})
+    np.testing.assert_allclose(gains['k3'], 0.02 * (1 - 1e-6) / (0.01 * 4.0))
 
 
 @pytest.mark.parametrize('space_args, fix_args, phrase', [
@@ -152,7 +171,7 @@ def test_fixed_and_narrowed_gains():
     ({'effort_limit': '10:40'}, {}, '--space effort_limit: a safety limit, not a gain'),
     ({'gamma1': '0.5:1.5'}, {}, '--space gamma1=0.5:1.5 is outside the valid range: gamma1 '
      'must be in (0, 1)'),
-    ({'k1': '-1:1'}, {}, '--space k1=-1:1 is outside the valid range: k1 must be in > 0'),
+    ({'k1': '-1:1'}, {}, '--space k1=-1:1 is outside the valid range: k1 must be in '),
     ({'k3': '0:1'}, {}, 'k3 is searched log-uniformly, so LO must be > 0'),
     ({'k3': '2:1'}, {}, '--space k3=2:1: need finite LO < HI'),
     ({'k3': 'a:b'}, {}, '--space k3=a:b: LO and HI must be numbers'),

@@ -26,7 +26,12 @@ Cross-parameter rules are built into the parametrisation, so that every sample i
   ``log mu2 = log max(lo, mu1 (1 + MIN_GAP)) + u (log hi - log max(...))``, ``u`` in [0, 1];
 - ``theta0 <= theta_max``: ``theta0`` is searched as a share ``u`` in [0, 1] of the part
   of its range below ``theta_max``: ``theta0 = lo + u (min(hi, theta_max) - lo)``; the
-  paper's ``theta0 = 0`` is ``u = 0``.
+  paper's ``theta0 = 0`` is ``u = 0``;
+- ``m_bar k3 (1 + k4 theta) <= effort_limit`` (``theta`` = ``theta_max`` for the proposed
+  law, ``theta0`` for Controller 2: a switching term larger than the drive would only
+  saturate it): ``k3`` is searched as its log-position ``u`` in ``[lo, min(hi, cap)]``
+  with ``cap = effort_limit (1 - 1e-6) / (m_bar (1 + k4 theta))``; where the cap is below
+  ``lo``, ``k3`` is the cap.
 
 This module never imports rclpy.
 """
@@ -50,6 +55,8 @@ RANGE_FACTOR = 10.0
 EDGE_MARGIN = 0.05
 #: Smallest relative gap ``mu2 / mu1 - 1`` a sample may have (the rule is strict).
 MIN_GAP = 1e-3
+#: Relative margin below the effort limit kept by the switching rule's cap on k3.
+SWITCHING_MARGIN = 1e-6
 #: Ordered pairs (smaller, larger, strict) the parametrisation keeps in order.
 ORDERED_PAIRS = (('mu1', 'mu2', True), ('theta0', 'theta_max', False))
 
@@ -249,7 +256,8 @@ class SearchSpace:
                     raise SpaceError(f'--space {name}: give one LO:HI, or {len(per_joint)} '
                                      '(one per joint)')
                 pairs = pairs * len(per_joint) if len(pairs) == 1 else pairs
-                self.ranges[name] = [check_range(spec, lo, hi, share) for lo, hi in pairs]
+                linear = share and name == 'theta0'
+                self.ranges[name] = [check_range(spec, lo, hi, linear) for lo, hi in pairs]
                 nyquist = 0.5 / self.dt
                 if name.endswith('_cutoff_hz') and max(hi for _, hi in pairs) >= nyquist:
                     raise SpaceError(f'--space {name}={space[name]}: a cutoff must stay below '
@@ -258,7 +266,7 @@ class SearchSpace:
                 lo_valid, _ = _valid_interval(spec)
                 self.ranges[name] = [Range(max(lo_valid, 0.0), math.inf, False)
                                      for _ in per_joint]
-            elif share:  # mu2: up to the default top of its own range
+            elif share:  # mu2, k3: within their own default range
                 self.ranges[name] = [Range(default_range(spec, p).lo, default_range(spec, p).hi,
                                            True) for p in per_joint]
             else:
@@ -294,10 +302,29 @@ class SearchSpace:
             raise SpaceError(f'--fix {name}: {exc}') from None
 
     def _is_share(self, name):
-        """Whether ``name`` is the dependent end of an ordered pair (sampled as a share of
-        what its partner leaves): ``mu2`` above ``mu1``, ``theta0`` below ``theta_max``."""
+        """Whether ``name`` is sampled as a share of what the other gains leave it: ``mu2``
+        above ``mu1``, ``theta0`` below ``theta_max``, ``k3`` within the switching rule."""
         return (name == 'mu2' and 'mu1' in self.specs) or \
-            (name == 'theta0' and 'theta_max' in self.specs)
+            (name == 'theta0' and 'theta_max' in self.specs) or \
+            (name == 'k3' and {'k4', 'm_bar', 'effort_limit'} <= set(self.specs))
+
+    def _switching_theta(self):
+        """The theta of the switching rule: ``theta_max`` (proposed law), else ``theta0``."""
+        return 'theta_max' if 'theta_max' in self.specs else 'theta0'
+
+    def _share_bounds(self, name, gains, joint):
+        """``(lo, hi, log)`` of a share gain on one joint, given the gains it depends on."""
+        r = self.ranges[name][joint]
+        if name == 'mu2':
+            return max(r.lo, self._value(gains, 'mu1', joint) * (1.0 + MIN_GAP)), r.hi, True
+        if name == 'theta0':
+            return r.lo, min(r.hi, self._value(gains, 'theta_max', joint)), False
+        # k3: m_bar k3 (1 + k4 theta) <= effort_limit, the switching term within the drive.
+        theta = self._value(gains, self._switching_theta(), joint)
+        cap = self._value(gains, 'effort_limit', joint) * (1.0 - SWITCHING_MARGIN) / (
+            self._value(gains, 'm_bar', joint) * (1.0 + self._value(gains, 'k4', joint) * theta))
+        hi = min(r.hi, cap)
+        return min(r.lo, hi), hi, True
 
     def _tighten_pairs(self):
         """Keep the independent end of each ordered pair where the dependent one fits."""
@@ -391,14 +418,11 @@ class SearchSpace:
                 if not self._is_share(name):
                     out.append(float(u))
                     continue
-                r = self.ranges[name][j]
-                if name == 'mu2':
-                    mu1 = self._value(gains, 'mu1', j)
-                    lo = max(r.lo, mu1 * (1.0 + MIN_GAP))
-                    out.append(float(math.exp(math.log(lo) + u * (math.log(r.hi) - math.log(lo)))))
-                else:  # theta0
-                    top = min(r.hi, self._value(gains, 'theta_max', j))
-                    out.append(float(r.lo + u * (top - r.lo)))
+                lo, hi, log = self._share_bounds(name, gains, j)
+                if log:
+                    out.append(float(math.exp(math.log(lo) + u * (math.log(hi) - math.log(lo)))))
+                else:
+                    out.append(float(lo + u * (hi - lo)))
             gains[name] = out
         return gains
 
@@ -418,13 +442,13 @@ class SearchSpace:
             x = full[d.gain] if d.joint is None else full[d.gain][d.joint]
             x = float(x)
             if d.share:
-                r = self.ranges[d.gain][d.joint]
-                if d.gain == 'mu2':
-                    lo = max(r.lo, float(full['mu1'][d.joint]) * (1.0 + MIN_GAP))
-                    u = (math.log(x) - math.log(lo)) / (math.log(r.hi) - math.log(lo))
+                lo, hi, log = self._share_bounds(d.gain, full, d.joint)
+                if hi <= lo:
+                    u = 0.0
+                elif log:
+                    u = (math.log(x) - math.log(lo)) / (math.log(hi) - math.log(lo))
                 else:
-                    top = min(r.hi, float(full['theta_max'][d.joint]))
-                    u = 0.0 if top <= r.lo else (x - r.lo) / (top - r.lo)
+                    u = (x - lo) / (hi - lo)
                 if not -1e-12 <= u <= 1.0 + 1e-12:
                     raise SpaceError(f'{d.param_name[:-2]} = {x:g} is outside its search range')
                 values[d.param_name] = min(max(u, 0.0), 1.0)
@@ -465,11 +489,10 @@ class SearchSpace:
             joint = '-' if d.joint is None else str(d.joint + 1)
             if d.share:
                 r = self.ranges[d.gain][d.joint]
-                partner = 'mu1' if d.gain == 'mu2' else 'theta_max'
-                rel = '>' if d.gain == 'mu2' else '<='
-                hi = r.hi if math.isfinite(r.hi) else None
-                rows.append((d.gain, joint, r.lo, hi,
-                             f'{"log" if d.gain == "mu2" else "linear"} share, {rel} {partner}'))
+                rule = {'mu2': 'log, above mu1', 'theta0': 'linear, up to theta_max',
+                        'k3': f'log, m_bar k3 (1 + k4 {self._switching_theta()}) <= '
+                              'effort_limit'}[d.gain]
+                rows.append((d.gain, joint, r.lo, r.hi if math.isfinite(r.hi) else None, rule))
             else:
                 rows.append((d.gain, joint, d.lo, d.hi, 'log' if d.log else 'uniform'))
         return rows
