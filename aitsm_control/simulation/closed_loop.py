@@ -30,7 +30,7 @@ is clamped, delayed and applied over ``[k dt, (k+1) dt)`` by RK4, and the encode
 :func:`run_metrics` stores no series and stops early when the run diverges (the true link
 angle leaves ``+-divergence_bound_rad``, the plant state is not finite, or the law
 overflowed); :func:`run_record` fills the series of a
-:class:`~aitsm_control.trials.report.RunRecord` like ``run_offline`` and runs to the end.
+:class:`~aitsm_control.trials.records.RunRecord` like ``run_offline`` and runs to the end.
 
 This module never imports rclpy.
 """
@@ -58,8 +58,8 @@ from aitsm_control.core.laws import (
 )
 from aitsm_control.plant import FlexibleJointArm
 from aitsm_control.plant.dynamics import params_vector, tick_batch
-from aitsm_control.trials.offline import RECORDED_DIAGNOSTICS, _check_consistent
-from aitsm_control.trials.report import RunRecord
+from aitsm_control.trials.offline import RECORDED_DIAGNOSTICS, check_consistent
+from aitsm_control.trials.records import RunRecord
 
 __all__ = ['DIVERGENCE_BOUND_RAD', 'SATURATION_TOLERANCE', 'run_metrics', 'run_record']
 
@@ -222,7 +222,7 @@ _closed_loop = _make_closed_loop(KERNEL_SOURCE_STAMP)
 
 def _setup(spec, controller_params, arm_params):
     """Law, arm, reference and window of one run, as ``run_offline`` builds them."""
-    _check_consistent(spec, controller_params, arm_params)
+    check_consistent(spec, controller_params, arm_params)
     dt = arm_params.control_dt
     controller = make_controller(spec.controller, controller_params, dt)
     if controller.n_joints != 2:

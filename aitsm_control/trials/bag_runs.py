@@ -1,7 +1,7 @@
 """Run records from rosbag2 recordings: the one place a bag becomes numbers.
 
 ``trial --mode lockstep|realtime`` and the ``report`` command both turn each recorded run
-into a :class:`~aitsm_control.trials.report.RunRecord` with :func:`run_from_bag`, so the report of
+into a :class:`~aitsm_control.trials.records.RunRecord` with :func:`run_from_bag`, so the report of
 a trial and ``report`` on its bags give the same numbers. It works on any bag with the
 controller's topics, whoever recorded it: the package's ``recorder``, or ``ros2 bag record``
 on a robot.
@@ -36,7 +36,7 @@ from aitsm_control.control.state_layout import decode_state, parse_labels
 from aitsm_control.control.timing import LATE_THRESHOLD_S
 from aitsm_control.core.params_file import load_params_file
 from aitsm_control.recording import bag_io
-from aitsm_control.trials.report import RunRecord
+from aitsm_control.trials.records import RunRecord
 
 __all__ = ['BagRunError', 'LOCKSTEP_STATUS', 'find_namespace', 'run_from_bag',
            'timing_statistics']

@@ -13,7 +13,7 @@ tick k, with t = k dt,
 Every tick records t, the measured and the true link angles, the reference, the command,
 the applied effort and the law's ``theta``, ``k_hat``, ``rho3_hat`` (A_hat for Controller 2)
 and ``s`` into arrays allocated before the loop. The result is a
-:class:`~aitsm_control.trials.report.RunRecord`, the plain data
+:class:`~aitsm_control.trials.records.RunRecord`, the plain data
 :mod:`aitsm_control.trials.report` turns
 into tables and plots.
 
@@ -41,7 +41,7 @@ import numpy as np
 from aitsm_control.core import make_controller
 from aitsm_control.core.laws import DIAGNOSTIC_NAMES
 from aitsm_control.plant import FlexibleJointArm
-from aitsm_control.trials.report import RunRecord
+from aitsm_control.trials.records import RunRecord
 
 #: Law diagnostics recorded every tick, besides the torque.
 RECORDED_DIAGNOSTICS = ('theta', 'k_hat', 'rho3_hat', 's')
@@ -50,8 +50,15 @@ RECORDED_DIAGNOSTICS = ('theta', 'k_hat', 'rho3_hat', 's')
 PROGRESS_TICKS = 1000
 
 
-def _check_consistent(spec, controller_params, arm_params):
-    """Refuse a params file written for the other law or for another rate."""
+def check_consistent(spec, controller_params, arm_params):
+    """Refuse a params file written for the other law or for another rate.
+
+    Raises
+    ------
+    ValueError
+        ``controller_type`` is not ``spec.controller``, or ``rate_hz`` is not the
+        simulator's.
+    """
     kind = controller_params.get('controller_type')
     if kind is not None and kind != spec.controller:
         raise ValueError(f'controller params are for controller_type {kind!r}, but the run '
@@ -97,7 +104,7 @@ def run_offline(spec, controller_params, arm_params, progress=None):
     ValueError
         Invalid or inconsistent parameters (the message names the parameter).
     """
-    _check_consistent(spec, controller_params, arm_params)
+    check_consistent(spec, controller_params, arm_params)
     dt = arm_params.control_dt
     controller = make_controller(spec.controller, controller_params, dt)
     if controller.n_joints != 2:
