@@ -334,7 +334,7 @@ def test_simulator_clamps_drops_and_counts_bad_commands():
         for bad in ([math.nan, 0.0], [0.0, math.inf], [-math.inf, 0.0]):
             n._on_joint_command(js(bad))
             n._on_array_command(Float64MultiArray(data=bad))
-        assert n.stats.commands_dropped == 6 and n.command.tolist() == [1.0, 2.0]
+        assert n.stats.commands_dropped == 6 and n._cmd.tolist() == [1.0, 2.0]
         n._on_joint_command(js([1e9, -41.0]))
         assert n.stats.commands_clamped == 1
         n._on_timer()
@@ -383,8 +383,7 @@ def test_simulator_command_timeout_applies_zero_until_commands_return():
         off._on_timer()
         assert off.arm.measure()[2].tolist() == [5.0, 1.0]    # 0 = off: held forever
         off.destroy_node()
-        with pytest.raises(ValueError, match=r"parameter 'command_timeout' = -1.0 is out of "
-                           r'range: must be >= 0'):
+        with pytest.raises(ValueError, match='command_timeout: bad value -1.0'):
             SimulatorNode(context=ctx, parameter_overrides=[
                 Parameter('command_timeout', value=-1.0)])
     finally:
