@@ -35,7 +35,7 @@ from std_msgs.msg import Float64MultiArray
 
 from aitsm_control.control.state_layout import decode_state
 from aitsm_control.ros.spinning import BackgroundNode
-from aitsm_control.trials.trial_nodes import RunProcesses
+from aitsm_control.trials.trial_nodes import RunProcesses, domain_ids
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / 'config'
@@ -79,7 +79,7 @@ class Listener(BackgroundNode):
 
 def run_loop(tmp_path, kind, controller_args=()):
     """Run simulator + controller until the controller's t passes RUN_S; return the data."""
-    domain = random.SystemRandom().randint(1, 101)
+    domain = domain_ids(1)[0]
     namespace = f'/loop{random.SystemRandom().getrandbits(40):010x}'
     listener = Listener(domain, namespace)
     procs = RunProcesses(namespace, domain, tmp_path)

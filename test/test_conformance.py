@@ -1,9 +1,8 @@
 """The driver-contract checker: PASS against the simulator, FAIL (with named rows) against
 a publisher that breaks the contract, and against no driver at all."""
 
+import contextlib
 import os
-import random
-import signal
 import subprocess
 import sys
 import time
@@ -12,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from aitsm_control.trials.conformance import FAIL, PASS, SKIP, Check, format_table, parse_args
+from aitsm_control.trials.processes import RunProcesses
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / 'config' / 'simulator.yaml'
@@ -50,38 +50,22 @@ def ros_env(domain):
     return env
 
 
-@pytest.fixture
-def domain():
-    return random.randint(1, 200)
-
-
-class Background:
-    """A subprocess stopped with SIGINT (then killed) on exit."""
-
-    def __init__(self, cmd, env, log):
-        self.cmd, self.env, self.log = cmd, env, log
-
-    def __enter__(self):
-        self._fh = open(self.log, 'w')
-        self.proc = subprocess.Popen(self.cmd, env=self.env, stdout=self._fh,
-                                     stderr=subprocess.STDOUT, cwd=REPO)
-        return self
-
-    def __exit__(self, *exc):
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        self._fh.close()
+@contextlib.contextmanager
+def node_process(domain, tmp_path, module, *ros_args, pythonpath=None):
+    """A node (``python -m module``) in a subprocess (:class:`RunProcesses`), stopped with
+    SIGINT (then killed) on exit."""
+    procs = RunProcesses('', domain, tmp_path, cwd=REPO)
+    procs.start('node', module, list(ros_args),
+                env_extra=None if pythonpath is None else {'PYTHONPATH': str(pythonpath)})
+    try:
+        yield procs.procs['node']
+    finally:
+        procs.stop('node', grace_s=15.0)
 
 
 def simulator(domain, tmp_path, *ros_args):
-    cmd = [sys.executable, '-m', 'aitsm_control.nodes.simulator', '--ros-args',
-           '--params-file', str(CONFIG), *ros_args]
-    return Background(cmd, ros_env(domain), tmp_path / 'simulator.log')
+    return node_process(domain, tmp_path, 'aitsm_control.nodes.simulator', '--params-file',
+                        CONFIG, *ros_args)
 
 
 def conformance(domain, *args, timeout=120):
@@ -179,9 +163,8 @@ def test_simulator_in_a_namespace_conforms(domain, tmp_path):
 
 
 def test_contract_violations_fail_with_named_rows(domain, tmp_path):
-    bad = Background([sys.executable, '-c', BAD_DRIVER], ros_env(domain),
-                     tmp_path / 'bad.log')
-    with bad:
+    (tmp_path / 'bad_driver.py').write_text(BAD_DRIVER)
+    with node_process(domain, tmp_path, 'bad_driver', pythonpath=tmp_path):
         code, out = conformance(domain, '--command-test', '--duration', '2',
                                 '--discovery-timeout', '30')
     assert code == 1, out

@@ -43,6 +43,7 @@ from aitsm_control.core import SPECS, load_params_file
 from aitsm_control.ros import parameters as ros_params
 from aitsm_control.ros.qos import publisher_qos
 from aitsm_control.ros.spinning import BackgroundNode
+from aitsm_control.trials.trial_nodes import domain_ids
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / 'config'
@@ -142,10 +143,6 @@ class TestRosParams:
 
 
 # ============================================================ process-level harness
-def _domain_id():
-    # Domain ids up to 101 keep Fast DDS's ports below Linux's ephemeral range.
-    return random.SystemRandom().randint(1, 101)
-
 
 def _namespace():
     return f'/t{random.SystemRandom().getrandbits(40):010x}'
@@ -352,7 +349,7 @@ def rig(tmp_path):
 
     class Rig:
         def start(self, params_file='aitsm.yaml', extra_args=(), arm=True):
-            domain, ns = _domain_id(), _namespace()
+            domain, ns = domain_ids(1)[0], _namespace()
             self.probe = Probe(domain, ns)
             self.ctl = ControllerProcess(domain, tmp_path / f'controller{len(made)}.log',
                                          params_file, extra_args, ns)
@@ -373,7 +370,7 @@ def rig(tmp_path):
 def running(tmp_path_factory):
     """One aitsm controller fed by the fake arm, shared by the tests that restore what
     they change."""
-    domain, ns = _domain_id(), _namespace()
+    domain, ns = domain_ids(1)[0], _namespace()
     probe = Probe(domain, ns)
     ctl = ControllerProcess(domain, tmp_path_factory.mktemp('ctl') / 'controller.log',
                             namespace=ns)
@@ -705,7 +702,7 @@ def test_float64_multi_array_command_format(rig):
     (('-p', 'k1:=fast'), "parameter 'k1': Trying to set parameter 'k1' to 'fast'"),
 ])
 def test_invalid_startup_parameters_exit_with_the_rule(tmp_path, args, phrase):
-    ctl = ControllerProcess(_domain_id(), tmp_path / 'controller.log', 'aitsm.yaml', args)
+    ctl = ControllerProcess(domain_ids(1)[0], tmp_path / 'controller.log', 'aitsm.yaml', args)
     try:
         code = ctl.proc.wait(START_TIMEOUT)
     finally:
@@ -720,7 +717,7 @@ def test_a_params_file_that_matches_no_node_is_reported(tmp_path):
     plain = tmp_path / 'plain.yaml'
     plain.write_text((CONFIG / 'itsm.yaml').read_text().replace('/**/controller:',
                                                                  'controller:'))
-    ctl = ControllerProcess(_domain_id(), tmp_path / 'controller.log', plain,
+    ctl = ControllerProcess(domain_ids(1)[0], tmp_path / 'controller.log', plain,
                             namespace=_namespace())
     try:
         assert wait_until(lambda: 'waiting for' in ctl.log(), START_TIMEOUT), ctl.log()

@@ -56,7 +56,7 @@ def _paths():
 @pytest.fixture
 def ros():
     """An rclpy context on a domain of this test's own; nodes made in it are destroyed."""
-    domain = random.randint(1, 101)
+    domain = domain_ids(1)[0]
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=domain)
     made = []

@@ -25,6 +25,7 @@ from rclpy.parameter import Parameter
 from aitsm_control.control import safety
 from aitsm_control.core import SPECS
 from aitsm_control.nodes.controller import ControllerNode
+from aitsm_control.trials.trial_nodes import domain_ids
 
 NAMES = sorted({s.name for s in SPECS['aitsm']} | {
     'reference_amplitude', 'reference_period', 'reference_offset', 'controller_type',
@@ -65,7 +66,7 @@ def _to_parameter(name, value):
 @pytest.fixture(scope='module')
 def node():
     ctx = Context()
-    rclpy.init(context=ctx, domain_id=random.SystemRandom().randint(1, 101))
+    rclpy.init(context=ctx, domain_id=domain_ids(1)[0])
     n = ControllerNode(context=ctx, namespace=f'/z{random.getrandbits(32):08x}')
     n._timer.cancel()   # ticks are run by hand: apply_staged is what a tick does first
     yield n

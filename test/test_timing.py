@@ -25,7 +25,7 @@ from aitsm_control.control import timing
 from aitsm_control.core import load_params_file, make_controller
 from aitsm_control.core.functions import sig
 from aitsm_control.ros.spinning import BackgroundNode
-from aitsm_control.trials.trial_nodes import RunProcesses
+from aitsm_control.trials.trial_nodes import RunProcesses, domain_ids
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / 'config'
@@ -215,9 +215,6 @@ def test_holding_beats_bridging_when_ticks_are_missed():
 
 
 # ============================================================ processes
-def _domain():
-    return random.SystemRandom().randint(1, 101)
-
 
 class DiagnosticsListener(BackgroundNode):
     """Collects ``diagnostics`` (arrival time, message) on a background thread."""
@@ -254,7 +251,7 @@ TIMING_KEYS = ('rate_hz', 'nominal_rate_hz', 'window_ticks', 'jitter_p50_us', 'j
 @pytest.mark.parametrize('executor, timer', [('events', 'loop'), ('single', 'ros')])
 def test_diagnostics_at_1hz_with_either_executor_and_timer(tmp_path, executor, timer):
     """Both nodes spin on ``executor``; the controller's tick comes from ``timer``."""
-    domain = _domain()
+    domain = domain_ids(1)[0]
     ns = f'/tm{random.SystemRandom().getrandbits(40):010x}'
     listener = DiagnosticsListener(domain, ns)
     arg = ('-p', f'executor:={executor}')
@@ -305,7 +302,7 @@ def test_diagnostics_at_1hz_with_either_executor_and_timer(tmp_path, executor, t
     ('aitsm_control.nodes.controller', 'aitsm.yaml', 'loop_spin_us:=1000.0', 'loop_spin_us'),
 ])
 def test_bad_loop_parameters_are_refused(tmp_path, module, params, arg, phrase):
-    procs = RunProcesses('/tm_bad', _domain(), tmp_path)
+    procs = RunProcesses('/tm_bad', domain_ids(1)[0], tmp_path)
     proc = procs.start('x', module, ['--params-file', str(CONFIG / params), '-p', arg])
     try:
         proc.popen.wait(60.0)

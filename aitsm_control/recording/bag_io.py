@@ -11,6 +11,10 @@ snapshot written by the recorder (topic ``<recorder>/initial_parameters``) and t
 
 Timestamps are the bag's receive times in nanoseconds (the recorder's clock: system time, or
 simulation time when the recorder ran with ``use_sim_time``).
+
+One module of about 500 lines for a reason: reading and the parameter reconstruction share
+the open bag (:class:`Bag`) and the conventions the recorder writes by (the snapshot topic,
+the event type); every reader of a trial bag needs both, and nothing else here.
 """
 
 from __future__ import annotations

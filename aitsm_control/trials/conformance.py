@@ -21,6 +21,10 @@ command afterwards, as the contract says; stop the driver when done.
 
 It prints a table of PASS / FAIL / SKIP rows and exits 0 if no row failed, 1 otherwise
 (2 for a bad command line).
+
+One module of about 580 lines for a reason: it is one checker whose rows follow
+``docs/driver_contract.md`` in order, each a few lines against the samples collected from one
+subscription; split, a row and the clause it checks would live apart.
 """
 
 from __future__ import annotations

@@ -25,22 +25,27 @@ Every number of a run is then read back from its bag by :func:`aitsm_control.tri
 run_from_bag`; nothing the processes printed goes into the results, except that a lockstep
 run's final log line is kept as a cross-check of the counters recorded on ``diagnostics``.
 
+The processes themselves (start, log, stop) are :mod:`aitsm_control.trials.processes`'s;
+:class:`RunProcesses`, :class:`NodeRunError` and :func:`domain_ids` are re-exported here.
+
 This module never imports rclpy (the nodes run in their own processes).
 """
 
 import os
-import random
 import re
 import secrets
-import signal
-import subprocess
-import sys
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
 from aitsm_control.recording import bag_io
 from aitsm_control.trials.bag_runs import run_from_bag
+from aitsm_control.trials.processes import (
+    STOP_GRACE_S,
+    NodeRunError,
+    RunProcesses,
+    domain_ids,
+    wait_for_processes,
+)
 
 __all__ = ['NodeRunError', 'RunProcesses', 'STATE_RECORD_TOPICS', 'TRIAL_RECORD_TOPICS',
            'domain_ids', 'node_arguments', 'run_matrix_nodes', 'run_through_nodes']
@@ -58,8 +63,6 @@ START_TIMEOUT_S = 180.0
 LOCKSTEP_MIN_STEPS_PER_S = 50.0
 #: In realtime, recording continues this long after the run's duration [s].
 REALTIME_MARGIN_S = 0.5
-#: How long a process may take to stop after SIGINT before it is killed [s].
-STOP_GRACE_S = 20.0
 #: How long the recorder may take to write what it was delivered [s].
 RECORDER_DRAIN_MAX_S = 120.0
 #: The controller runs on the simulator's /clock in lockstep (its reference time comes from
@@ -92,137 +95,6 @@ LOCKSTEP_TIMEOUT_S = 5.0
 _FINISHED = re.compile(r'lockstep finished: (\d+) steps in ([\d.]+) s wall \((\d+) steps/s\), '
                        r'(\d+) missed commands.*?, (\d+) stale commands ignored; (.*)$', re.M)
 _PROGRESS = re.compile(r'lockstep progress: (\d+) steps')
-
-
-class NodeRunError(RuntimeError):
-    """A run through the nodes failed; the message names the process and its log."""
-
-
-def domain_ids(count, rng=None):
-    """``count`` distinct ROS domain ids in 1..101 (the range every RMW accepts)."""
-    rng = rng or random.SystemRandom()
-    return rng.sample(range(1, 102), count)
-
-
-def _package_root():
-    return Path(__file__).resolve().parents[2]
-
-
-@dataclass
-class _Proc:
-    name: str
-    popen: subprocess.Popen
-    log_path: Path
-    log: object
-
-    def text(self):
-        try:
-            return self.log_path.read_text(errors='replace')
-        except OSError:
-            return ''
-
-    def tail(self, lines=15):
-        return '\n'.join(self.text().splitlines()[-lines:])
-
-
-@dataclass
-class RunProcesses:
-    """The three processes of one run (for tests that drive them step by step)."""
-
-    namespace: str
-    domain_id: int
-    log_dir: Path
-    procs: dict = field(default_factory=dict)
-
-    def start(self, name, module, ros_args, extra_args=(), env_extra=None):
-        env = dict(os.environ, ROS_DOMAIN_ID=str(self.domain_id), PYTHONUNBUFFERED='1',
-                   RCUTILS_LOGGING_BUFFERED_STREAM='0')
-        env.update(env_extra or {})
-        root = str(_package_root())
-        env['PYTHONPATH'] = os.pathsep.join(
-            [root] + [p for p in env.get('PYTHONPATH', '').split(os.pathsep) if p])
-        log_path = self.log_dir / f'{name}.log'
-        log = open(log_path, 'wb')  # noqa: SIM115 - closed in stop()
-        cmd = [sys.executable, '-m', module, *extra_args, '--ros-args',
-               '-r', f'__ns:={self.namespace}', *ros_args]
-        popen = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT,
-                                 stdin=subprocess.DEVNULL, start_new_session=True)
-        self.procs[name] = _Proc(name, popen, log_path, log)
-        return self.procs[name]
-
-    def cpu_seconds(self):
-        """CPU time (user + system) each live process has used so far [s] (Linux /proc)."""
-        out = {}
-        tick = os.sysconf('SC_CLK_TCK') if hasattr(os, 'sysconf') else 100
-        for name, p in self.procs.items():
-            try:
-                fields = Path(f'/proc/{p.popen.pid}/stat').read_text().rsplit(')', 1)[1].split()
-                out[name] = (int(fields[11]) + int(fields[12])) / tick
-            except (OSError, IndexError, ValueError):
-                out[name] = None
-        return out
-
-    def dead(self):
-        """Names of the processes that have exited."""
-        return [n for n, p in self.procs.items() if p.popen.poll() is not None]
-
-    def stop(self, name, grace_s=STOP_GRACE_S, interrupt=True):
-        """SIGINT (unless ``interrupt`` is false: already sent; a second SIGINT would cut
-        a node's clean stop short), then SIGKILL after ``grace_s``; returns the exit status.
-        """
-        p = self.procs.get(name)
-        if p is None:
-            return None
-        if p.popen.poll() is None:
-            try:
-                if interrupt:
-                    p.popen.send_signal(signal.SIGINT)
-                p.popen.wait(grace_s)
-            except subprocess.TimeoutExpired:
-                p.popen.kill()
-                p.popen.wait()
-        if not p.log.closed:
-            p.log.close()
-        return p.popen.returncode
-
-    def stop_all(self, order=(('controller', 'simulator'), ('recorder',)), grace_s=None):
-        """Stop the processes group after group (SIGINT to a whole group at once).
-
-        ``grace_s`` maps a name to its grace period.
-        """
-        grace_s = grace_s or {}
-        statuses = {}
-        for group in order:
-            names = [n for n in group if n in self.procs]
-            for name in names:
-                p = self.procs[name].popen
-                if p.poll() is None:
-                    p.send_signal(signal.SIGINT)
-            for name in names:
-                statuses[name] = self.stop(name, grace_s.get(name, STOP_GRACE_S),
-                                           interrupt=False)
-        return statuses
-
-
-def _wait_for(procs, predicate, timeout_s, what, watch=('simulator', 'controller', 'recorder'),
-              poll_s=0.1, on_poll=None):
-    deadline = time.monotonic() + timeout_s
-    while True:
-        result = predicate()
-        if result:
-            return result
-        dead = [n for n in procs.dead() if n in watch]
-        if dead:
-            name = dead[0]
-            p = procs.procs[name]
-            raise NodeRunError(f'{name} exited with status {p.popen.returncode} while waiting '
-                               f'for {what}; its log ({p.log_path}) ends:\n{p.tail()}')
-        if time.monotonic() > deadline:
-            raise NodeRunError(f'timed out after {timeout_s:.0f} s waiting for {what}; logs in '
-                               f'{procs.log_dir}')
-        if on_poll is not None:
-            on_poll()
-        time.sleep(poll_s)
 
 
 def _list(values):
@@ -346,8 +218,8 @@ def run_through_nodes(spec, mode, sim_params, controller_params, bag_dir, log_di
             module, ros_args, extra = args[name]
             procs.start(name, module, ros_args, extra, env)
         sim = procs.procs['simulator']
-        _wait_for(procs, lambda: 'start condition met' in sim.text(), START_TIMEOUT_S,
-                  'the first tick (controller and recorder subscribed)')
+        wait_for_processes(procs, lambda: 'start condition met' in sim.text(), START_TIMEOUT_S,
+                           'the first tick (controller and recorder subscribed)')
         cpu_start = procs.cpu_seconds()
         if mode == 'lockstep':
             done = [0.0]
@@ -363,13 +235,14 @@ def run_through_nodes(spec, mode, sim_params, controller_params, bag_dir, log_di
                         done[0] = seconds
 
             budget = START_TIMEOUT_S + n_ticks / LOCKSTEP_MIN_STEPS_PER_S
-            _wait_for(procs, lambda: _lockstep_final(sim.text()), budget,
-                      f'{n_ticks} lockstep steps', poll_s=0.25, on_poll=report_progress)
+            wait_for_processes(procs, lambda: _lockstep_final(sim.text()), budget,
+                               f'{n_ticks} lockstep steps', poll_s=0.25,
+                               on_poll=report_progress)
             if progress is not None and spec.duration_s > done[0]:
                 progress(spec.duration_s - done[0])
         else:
-            _wait_for(procs, lambda: 'first command received' in sim.text(), START_TIMEOUT_S,
-                      'the first command')
+            wait_for_processes(procs, lambda: 'first command received' in sim.text(),
+                               START_TIMEOUT_S, 'the first command')
             end = time.monotonic() + spec.duration_s + REALTIME_MARGIN_S
             last = time.monotonic()
             while time.monotonic() < end:
