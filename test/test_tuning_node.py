@@ -1,8 +1,9 @@
 """A tuned params file through the real nodes: the controller takes it, lockstep agrees.
 
-- the controller node, started with ``--ros-args --params-file <law>_tuned.yaml`` in a
-  process of its own, comes up and reports every tuned gain through
-  ``controller/get_parameters`` (the node's own parameter validation accepted the file);
+- the controller node, started with ``--ros-args --params-file <law>_tuned.yaml`` (one a
+  small study wrote, and the shipped ``config/<law>_tuned.yaml``) in a process of its own,
+  comes up and reports every gain of the file through ``controller/get_parameters`` (the
+  node's own parameter validation accepted it);
 - ``trial --mode lockstep --aitsm-params <tuned file>`` (simulator, controller and recorder
   as three processes, numbers read back from the bag) gives the offline numbers that
   ``tune`` reported for the same run.
@@ -20,6 +21,7 @@ import pytest
 from rcl_interfaces.srv import GetParameters
 from rclpy.parameter import parameter_value_to_python
 
+from aitsm_control.core import SPECS
 from aitsm_control.ros.spinning import BackgroundNode
 from aitsm_control.trials.trial import load_controller_params
 from aitsm_control.trials.trial_nodes import RunProcesses, domain_ids
@@ -58,19 +60,23 @@ def _get_parameters(domain, namespace, names):
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize('source', ['study', 'shipped'])
 @pytest.mark.parametrize('kind', ['aitsm', 'itsm'])
-def test_the_controller_node_starts_with_the_tuned_file(tuned, tmp_path, kind):
-    path = tuned / f'{kind}_tuned.yaml'
+def test_the_controller_node_starts_with_the_tuned_file(tuned, tmp_path, kind, source):
+    # 'study': the file a small study just wrote; 'shipped': config/<kind>_tuned.yaml.
+    path = (tuned if source == 'study' else Path(REPO_ROOT) / 'config') / f'{kind}_tuned.yaml'
     params = load_controller_params(path, kind)
-    gains = json.loads((tuned / 'tune.json').read_text())['picks'][kind]['gains']
+    gains = [s.name for s in SPECS[kind]]
     domain, namespace = domain_ids(1)[0], f'/t{secrets.token_hex(4)}'
     procs = RunProcesses(namespace, domain, tmp_path)
     procs.start('controller', 'aitsm_control.nodes.controller', ['--params-file', str(path)])
     try:
-        names = ['controller_type', *gains]
-        got = _get_parameters(domain, namespace, names)
+        got = _get_parameters(domain, namespace, ['controller_type', *gains])
         assert got['controller_type'] == kind
         for name in gains:
+            if name == 'joint_names':
+                assert list(got[name]) == list(params[name])
+                continue
             np.testing.assert_allclose(np.asarray(got[name], dtype=float),
                                        np.asarray(params[name], dtype=float), rtol=0,
                                        err_msg=name)

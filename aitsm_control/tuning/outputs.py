@@ -19,7 +19,13 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from ..trials.report import LABELS, MISSING, decimate_envelope, summarize_run
+from ..trials.report import (
+    LABELS,
+    MISSING,
+    decimate_envelope,
+    paper_tables_markdown,
+    summarize_run,
+)
 from .evaluation import PENALTY
 
 #: ``--pick`` rules: ``reference`` (default), ``tracking``, ``smoothness``,
@@ -242,6 +248,42 @@ def rerun_matrix(gain_sets, specs_by_kind, arm_params, jobs=1):
     return out
 
 
+def metrics_entry(spec, metrics):
+    """A results entry (the keys :func:`comparison_markdown` reads) from ``run_metrics``."""
+    entry = {'name': spec.name, 'controller': spec.controller, 'scenario': spec.scenario,
+             'period_s': spec.period_s, 'payload_kg': spec.payload_kg}
+    for key in ('rmse_deg', 'maxe_deg', 'chattering'):
+        entry[key] = [float(v) for v in np.asarray(metrics[key], dtype=float)]
+    return entry
+
+
+def shipped_comparison(config_dir, sets=GAIN_SETS):
+    """The paper's matrix with the package's paper-gain and tuned params files.
+
+    Reads ``<kind>.yaml`` (the paper's gains), ``<kind>_tuned.yaml`` and ``simulator.yaml``
+    from ``config_dir`` and runs each gain set of ``sets`` over the matrix in the compiled
+    loop: what the README's table of tuned gains shows.
+
+    Returns
+    -------
+    dict of (kind, which) to list of results entries
+    """
+    from ..plant import load_simulator_params
+    from ..simulation.closed_loop import run_metrics
+    from ..trials.trial import load_controller_params
+    from .evaluation import scenario_set
+
+    config_dir = Path(config_dir)
+    arm = load_simulator_params(config_dir / 'simulator.yaml')
+    out = {}
+    for kind, which in sets:
+        name = f'{kind}.yaml' if which == 'paper' else f'{kind}_tuned.yaml'
+        params = load_controller_params(config_dir / name, kind)
+        out[(kind, which)] = [metrics_entry(spec, run_metrics(spec, params, arm))
+                              for spec in scenario_set(kind)]
+    return out
+
+
 def summaries(records_by_set):
     """``{(kind, which): [results.json run entries]}`` of :func:`rerun_matrix`."""
     return {key: [summarize_run(r) for r in records] for key, records in records_by_set.items()}
@@ -270,15 +312,17 @@ def _find(runs, cell):
     return None
 
 
-def comparison_markdown(runs_by_set, level=3):
+def comparison_markdown(runs_by_set, level=3, sets=GAIN_SETS):
     """Tables of RMSE, MAXE and chattering per joint and cell, for each gain set.
 
     Parameters
     ----------
     runs_by_set : mapping of (kind, which) to list of results entries
-        From :func:`summaries`; sets missing from :data:`GAIN_SETS` are left out.
+        From :func:`summaries` or :func:`shipped_comparison`.
     level : int
         Heading level of the table titles.
+    sets : sequence of (kind, which)
+        The gain sets shown, in row order (those missing from ``runs_by_set`` are left out).
 
     Returns
     -------
@@ -288,7 +332,7 @@ def comparison_markdown(runs_by_set, level=3):
     """
     h = '#' * level
     cells = _cells(runs_by_set)
-    sets = [key for key in GAIN_SETS if key in runs_by_set]
+    sets = [key for key in sets if key in runs_by_set]
     lines = []
     for key, title, unit in (('rmse_deg', 'RMSE', 'deg'), ('maxe_deg', 'MAXE', 'deg'),
                              ('chattering', 'Chattering index', 'N·m')):
@@ -566,6 +610,13 @@ def render_report(info):
                   'Each run of the scenario set on the simulated arm (no perturbation), '
                   'scored as in the trial report, per joint.', '']
         lines += comparison_markdown(info['runs_by_set'], level=3).splitlines()
+        tuned = [run for kind in ('aitsm', 'itsm')
+                 for run in info['runs_by_set'].get((kind, 'tuned'), [])]
+        if tuned:
+            lines += ['', "## The trial report's tables, tuned gains", '',
+                      'The tuned gains of each law tuned here, in the tables of `trial` '
+                      "(each cell: this run (the paper's value on Polaris-I)).", '']
+            lines += paper_tables_markdown(tuned, level=3, wall_time=False).splitlines()
     lines += ['', '## Search space', '']
     for kind, rows in info['space'].items():
         lines += [f'**{LABELS[kind]}**: ' + '; '.join(
