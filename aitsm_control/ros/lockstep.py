@@ -42,7 +42,6 @@ progress line is logged every 10 s.
 This module is used by :mod:`aitsm_control.nodes.simulator`; it needs rclpy.
 """
 
-import math
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -51,6 +50,8 @@ from rclpy.duration import Duration
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.time import Time
 from rosgraph_msgs.msg import Clock as ClockMsg
+
+from aitsm_control.control.throttle import Throttle
 
 __all__ = ['START_SETTLE_S', 'LockstepDriver', 'LockstepStats', 'StartGate',
            'lockstep_command_qos']
@@ -198,7 +199,7 @@ class LockstepDriver:
         self.finished = False
         self._waiting = False
         self._sent_at = 0.0
-        self._last_miss_warn = -math.inf
+        self._warn_miss = Throttle(MISS_WARN_THROTTLE_S)
         self._clock_pub = node.create_publisher(
             ClockMsg, '/clock', QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
                                            history=HistoryPolicy.KEEP_LAST, depth=10))
@@ -272,9 +273,7 @@ class LockstepDriver:
         if not self._waiting or time.monotonic() - self._sent_at < self.timeout_s:
             return
         self.stats.missed += 1
-        now = time.monotonic()
-        if now - self._last_miss_warn >= MISS_WARN_THROTTLE_S:
-            self._last_miss_warn = now
+        if self._warn_miss.ready():
             self._node.get_logger().warning(
                 f'lockstep: no command for step {self.k} (t = {self.k * self.period_ns * 1e-9:.3f}'
                 f' s) within {self.timeout_s:g} s; stepping with the held command '
