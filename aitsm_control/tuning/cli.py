@@ -131,7 +131,8 @@ def build_parser():
     p.add_argument('--pick', default='reference', metavar='RULE',
                    help='point of the front to write: reference (default: the most accurate '
                         "with a chattering index no higher than the paper-gain Controller 2's), "
-                        'tracking, smoothness, chattering=X, trial=N')
+                        'cells (the trial beating it in the most joint-cells), tracking, '
+                        'smoothness, chattering=X, trial=N')
     p.add_argument('--no-plots', action='store_true', help='skip the PNG figures')
     # Short runs for tests: every period times this factor (not the paper's runs).
     p.add_argument('--run-scale', type=float, default=None, help=argparse.SUPPRESS)
@@ -389,7 +390,14 @@ def _acquire_run_lock(out):
 # ----------------------------------------------------------------------------- outputs
 
 
-def _write_outputs(args, setup, studies, info_studies):
+def _command_text(argv):
+    """The command line, with paths as given (for the header of a params file)."""
+    import shlex
+
+    return 'tune ' + ' '.join(shlex.quote(a) for a in argv)
+
+
+def _write_outputs(args, setup, studies, info_studies, argv_used=()):
     """Pick, write the params files, re-run the matrix, write the report and figures."""
     import optuna
 
@@ -409,7 +417,8 @@ def _write_outputs(args, setup, studies, info_studies):
         trials_by_kind[kind] = trials
         fronts[kind] = outputs.pareto_front(trials)
         trial, reason = outputs.pick_point(trials, setup.pick,
-                                           None if ref_values is None else ref_values[1])
+                                           None if ref_values is None else ref_values[1],
+                                           None if reference.penalized else reference.runs)
         if trial is None and setup.pick[0] == 'reference' and ref_values is None:
             reason = 'the paper-gain Controller 2 failed on these runs: no reference'
         why[kind] = reason
@@ -424,7 +433,7 @@ def _write_outputs(args, setup, studies, info_studies):
             f'{study.study_name} in {storage_text}, {len(trials)} complete trials, sampler '
             f'{args.sampler}, seed {args.seed}',
             _scenario_text(setup.specs[kind]), _arms_text(setup.arms, args.robust),
-            ref_values if kind == 'aitsm' else None)
+            ref_values if kind == 'aitsm' else None, _command_text(argv_used))
         path = out / f'{kind}_tuned.yaml'
         outputs.write_params_file(path, params, header)
         # The file must mean what the study scored: read it back as the tools do.
@@ -537,7 +546,8 @@ def main(argv=None):
         print('interrupted: writing the outputs from the trials done (Ctrl-C again to stop)',
               file=sys.stderr, flush=True)
     try:
-        written = _write_outputs(args, setup, studies, info_studies)
+        written = _write_outputs(args, setup, studies, info_studies,
+                                 sys.argv[1:] if argv is None else argv)
     except KeyboardInterrupt:
         print(f'{parser.prog}: stopped before the outputs were complete', file=sys.stderr)
         return EXIT_INTERRUPTED

@@ -28,9 +28,9 @@ from ..trials.report import (
 )
 from .evaluation import PENALTY
 
-#: ``--pick`` rules: ``reference`` (default), ``tracking``, ``smoothness``,
+#: ``--pick`` rules: ``reference`` (default), ``cells``, ``tracking``, ``smoothness``,
 #: ``chattering=X`` (most accurate with chattering <= X N m), ``trial=N``.
-PICK_RULES = ('reference', 'tracking', 'smoothness', 'chattering=X', 'trial=N')
+PICK_RULES = ('reference', 'cells', 'tracking', 'smoothness', 'chattering=X', 'trial=N')
 #: Significant digits of the gains written to a params file.
 PARAMS_DIGITS = 10
 #: Labels of the four gain sets of the comparison, in table order.
@@ -72,7 +72,7 @@ def parse_pick(text):
         Naming the value and the rules.
     """
     text = text.strip()
-    if text in ('reference', 'tracking', 'smoothness'):
+    if text in ('reference', 'cells', 'tracking', 'smoothness'):
         return text, None
     rule, _, arg = text.partition('=')
     try:
@@ -90,7 +90,34 @@ def parse_pick(text):
                      '(X > 0 in N m, N a trial number)')
 
 
-def pick_point(trials, rule, reference_smoothness=None):
+def _run_key(entry):
+    """``(scenario, 'T<period>', arm)`` of a per-run entry, whichever the law."""
+    parts = entry['run'].split('_')
+    return parts[0], parts[-1], entry.get('arm', 0)
+
+
+def cell_wins(runs, reference_runs):
+    """Joint-cells where a trial beats the reference: ``(both, rmse, chattering, total)``.
+
+    ``rmse``: RMSE lower than the reference's; ``chattering``: chattering index no higher;
+    ``both``: both at once. Runs are matched by scenario, period and arm.
+    """
+    ref = {_run_key(r): r for r in reference_runs}
+    both = rmse = chat = total = 0
+    for entry in runs:
+        other = ref.get(_run_key(entry))
+        if other is None:
+            continue
+        for a, b, c, d in zip(entry['rmse_deg'], other['rmse_deg'], entry['chattering'],
+                              other['chattering'], strict=True):
+            total += 1
+            rmse += a < b
+            chat += c <= d
+            both += a < b and c <= d
+    return both, rmse, chat, total
+
+
+def pick_point(trials, rule, reference_smoothness=None, reference_runs=None):
     """The trial a rule picks, and a sentence saying why.
 
     Parameters
@@ -102,6 +129,11 @@ def pick_point(trials, rule, reference_smoothness=None):
     reference_smoothness : float, optional
         Chattering index of the reference (paper-gain Controller 2) on the same scenario
         and arm set [N m]; rule ``reference``.
+    reference_runs : list of dict, optional
+        The reference's per-run metrics (``Evaluation.runs``); rule ``cells``: of all
+        unpenalised trials, the one with the most joint-cells (run x joint) that have both
+        a lower RMSE and a chattering index no higher than the reference's, then the most
+        accurate.
 
     Returns
     -------
@@ -119,6 +151,17 @@ def pick_point(trials, rule, reference_smoothness=None):
         return None, 'no trial scored without a penalty'
     if name == 'tracking':
         return front[0], 'the most accurate point of the front (--pick tracking)'
+    if name == 'cells':
+        if not reference_runs:
+            return None, 'no reference runs to compare with (--pick cells)'
+        scored = [(cell_wins(t.user_attrs.get('runs', []), reference_runs), t)
+                  for t in trials if _ok(t)]
+        (both, rmse, chat, total), best = max(
+            scored, key=lambda x: (x[0][0], -x[1].values[0], -x[1].number))
+        return best, (f'of all trials, the one with the most joint-cells that beat the '
+                      f'paper-gain Controller 2 in RMSE with a chattering index no higher '
+                      f'({both} of {total}; lower RMSE in {rmse}, chattering no higher in '
+                      f'{chat}), then the most accurate (--pick cells)')
     if name == 'smoothness':
         best = min(front, key=lambda t: (t.values[1], t.values[0]))
         return best, 'the smoothest point of the front (--pick smoothness)'
@@ -176,12 +219,17 @@ def write_params_file(path, params, header_lines):
     Path(path).write_text('\n'.join(lines) + '\n')
 
 
-def header_lines(kind, trial, why, study_text, scenario_text, arms_text, reference=None):
+def header_lines(kind, trial, why, study_text, scenario_text, arms_text, reference=None,
+                 command=None):
     """The header comment of a tuned params file."""
     tracking, smoothness = trial.values
     lines = [
         f'{LABELS[kind]} ({kind}) gains tuned by `tune` on the simulated arm, '
         f'{datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")}.',
+    ]
+    if command:
+        lines.append(f'Command: {command}')
+    lines += [
         f'Study: {study_text}; trial {trial.number}.',
         f'Scenarios: {scenario_text}. Arms: {arms_text}.',
         f'Objectives over them: tracking (mean RMSE over runs and joints) {tracking:.4f} deg, '
