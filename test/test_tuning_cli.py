@@ -218,7 +218,7 @@ def bad_sim(tmp_path):
     (['--fix', 'effort_limit=[40]'], "parameter 'effort_limit' = [40] has 1 values"),
     (['--space', 'effort_limit=1:40'], 'a safety limit, not a gain'),
     (['--robust', '1.5'], '--robust 1.5: must be in [0, 1)'),
-    (['--pick', 'best'], '--pick best: expected one of reference, tracking'),
+    (['--pick', 'best'], '--pick best: expected one of reference, cells, tracking'),
     (['--period', '25'], 'period(s) 25 s not in the run matrix'),
     (['--sim-params', 'missing.yaml'], 'params file not found: missing.yaml'),
     (['--sim-params', 'BAD_SIM'], 'link_masses[1]: bad value -1.2'),
