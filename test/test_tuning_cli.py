@@ -221,7 +221,7 @@ def bad_sim(tmp_path):
     (['--pick', 'best'], '--pick best: expected one of reference, cells, tracking'),
     (['--period', '25'], 'period(s) 25 s not in the run matrix'),
     (['--sim-params', 'missing.yaml'], 'params file not found: missing.yaml'),
-    (['--sim-params', 'BAD_SIM'], 'link_masses[1]: bad value -1.2'),
+    (['--sim-params', 'BAD_SIM'], ('sim.yaml: ', 'link_masses', '-1.2')),
     (['--aitsm-params', 'ITSM_FILE'], "controller_type is 'itsm', but it was given as the "
      'aitsm parameter file'),
     (['--storage', 'sqlite:////nonexistent/dir/study.db'], '--storage sqlite:////nonexistent/'
@@ -240,7 +240,8 @@ def test_bad_input_exits_2_and_runs_nothing(tmp_path, capsys, bad_sim, args, phr
     full = ['--law', 'aitsm', '--trials', '2', '--out', str(out), *args]
     assert main(full) == 2
     err = capsys.readouterr().err
-    assert phrase in err, err
+    for part in (phrase,) if isinstance(phrase, str) else phrase:
+        assert part in err, err
     assert err.strip().splitlines()[-1].startswith('tune: error: ')
     if '--out' not in args and '--storage' not in args:
         assert not out.exists()  # refused before anything was made
