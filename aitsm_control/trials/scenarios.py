@@ -41,6 +41,10 @@ SCENARIO_TWO_PAYLOAD_KG = 0.5
 #: Scenario names of the matrix, in the paper's order.
 SCENARIOS = ('one', 'two')
 
+#: Not part of the matrix: a multi-sine that excites the arm for ``identify``
+#: (:mod:`aitsm_control.identification.excitation`), ``trial --scenario excitation``.
+EXCITATION_SCENARIO = 'excitation'
+
 #: Display names of the laws, as the paper's tables call them.
 CONTROLLER_LABELS = {'aitsm': 'Proposed', 'itsm': 'Controller 2'}
 

@@ -3,13 +3,21 @@
 Usage::
 
     trial --mode offline|lockstep|realtime --out DIR [--controller aitsm|itsm]
-          [--period 40|30|20] [--scenario one|two] [--aitsm-params PATH]
+          [--period 40|30|20] [--scenario one|two|excitation] [--aitsm-params PATH]
           [--itsm-params PATH] [--sim-params PATH] [--jobs N] [--no-plots]
+          [--excitation-duration S] [--excitation-band LOW,HIGH]
 
 ``--controller``, ``--period`` and ``--scenario`` may be repeated or given as comma lists;
 together they pick part of the eight-run matrix
 (:data:`aitsm_control.trials.scenarios.PAPER_MATRIX`),
 by default all of it.
+
+``--scenario excitation`` (not part of the matrix) records an exciting motion for
+``identify``: each law tracks a band-limited multi-sine from the arm's start pose
+(:mod:`aitsm_control.identification.excitation`; length and band from
+``--excitation-duration`` and ``--excitation-band``), and the run's joint_states go into
+``DIR/bags/excitation_<law>``, as the simulator would publish them. Offline only for now:
+the controller node follows only its built-in sinusoid.
 
 - ``--mode offline`` simulates the arm in this process (and ``--jobs`` worker processes), no
   ROS involved.
@@ -54,7 +62,13 @@ from aitsm_control.core import CONTROLLER_KINDS, load_params_file, trial_metrics
 from aitsm_control.plant import load_simulator_params
 from aitsm_control.trials.offline import check_consistent, default_jobs, run_matrix
 from aitsm_control.trials.report import LABELS, write_report
-from aitsm_control.trials.scenarios import MATRIX_PERIODS_S, SCENARIOS, RunSpec, select_runs
+from aitsm_control.trials.scenarios import (
+    EXCITATION_SCENARIO,
+    MATRIX_PERIODS_S,
+    SCENARIOS,
+    RunSpec,
+    select_runs,
+)
 
 PACKAGE = 'aitsm_control'
 MODES = ('offline', 'lockstep', 'realtime')
@@ -206,7 +220,12 @@ def build_parser():
                              'comma list (default all)')
     parser.add_argument('--scenario', action='append', metavar='NAME',
                         help=f'scenario(s): {", ".join(SCENARIOS)}; repeatable or comma list '
-                             '(default both)')
+                             f'(default both); {EXCITATION_SCENARIO}: a multi-sine for '
+                             'identify, recorded as a bag (offline only)')
+    parser.add_argument('--excitation-duration', type=float, default=60.0, metavar='S',
+                        help='length of the excitation [s] (default 60)')
+    parser.add_argument('--excitation-band', default='0.1,2', metavar='LOW,HIGH',
+                        help='band of the excitation [Hz] (default 0.1,2)')
     for kind in CONTROLLER_KINDS:
         parser.add_argument(f'--{kind}-params', type=Path, metavar='PATH',
                             help=f"{LABELS[kind]} params file (default: the package's "
@@ -290,7 +309,14 @@ def _select(args, parser):
             periods = _split_list(args.period, _period) or None
         except argparse.ArgumentTypeError as exc:
             raise ValueError(f'--period: {exc}') from None
-        specs = select_runs(controllers, periods, scenarios)
+        # The excitation is added once the arm's start pose is known (main).
+        args.excitation = scenarios is not None and EXCITATION_SCENARIO in scenarios
+        args.excitation_kinds = ()
+        if args.excitation:
+            scenarios = [s for s in scenarios if s != EXCITATION_SCENARIO]
+            args.excitation_kinds = tuple(controllers or CONTROLLER_KINDS)
+        specs = (select_runs(controllers, periods, scenarios)
+                 if scenarios or not args.excitation else ())
         if args.run_period is not None:
             specs = tuple(dataclasses.replace(s, period_s=args.run_period) for s in specs)
     except ValueError as exc:
@@ -325,7 +351,8 @@ def main(argv=None):
     if jobs < 1:
         parser.error(f'--jobs {jobs}: must be >= 1')
 
-    kinds = sorted({s.controller for s in specs}, key=CONTROLLER_KINDS.index)
+    kinds = sorted({s.controller for s in specs} | set(args.excitation_kinds),
+                   key=CONTROLLER_KINDS.index)
     paths = {}
     try:
         for kind in kinds:
@@ -334,6 +361,10 @@ def main(argv=None):
         paths['simulator'] = args.sim_params or find_config_file('simulator.yaml')
         controller_params = {kind: load_controller_params(paths[kind], kind) for kind in kinds}
         arm_params = load_simulator_params(paths['simulator'])
+        if args.excitation:
+            from aitsm_control.identification.trial_runs import add_excitation_runs
+
+            specs = add_excitation_runs(specs, args, arm_params)
         if args.mode != 'offline':
             for kind in kinds:
                 check_consistent(RunSpec(kind, 'one', 1.0), controller_params[kind],
@@ -344,6 +375,8 @@ def main(argv=None):
     total_s = sum(s.duration_s for s in specs)
     # The output directory last: every other argument is checked before it is created.
     needed = OUTPUT_BYTES
+    if args.excitation:  # its joint_states bag: 160 kB per simulated second
+        needed += 2**18 * sum(s.duration_s for s in specs if s.scenario == EXCITATION_SCENARIO)
     if args.mode != 'offline':
         record = args.record or ('state' if args.mode == 'lockstep' else 'all')
         needed += BAG_BYTES_PER_S[record] * total_s
@@ -371,6 +404,10 @@ def main(argv=None):
                 specs, args.mode, paths['simulator'], {k: paths[k] for k in kinds}, args.out,
                 arm_params.control_dt, jobs=jobs, on_done=on_done, on_progress=on_progress,
                 topics=STATE_RECORD_TOPICS if record == 'state' else TRIAL_RECORD_TOPICS)
+        if args.excitation:
+            from aitsm_control.identification.trial_runs import write_excitation_bags
+
+            write_excitation_bags(records, arm_params, args.out)
     except (ValueError, RuntimeError) as exc:  # NodeRunError and BagRunError among them
         close()
         print(f'{parser.prog}: error: {exc}', file=sys.stderr)

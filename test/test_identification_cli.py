@@ -1,0 +1,166 @@
+"""The identify command: exit status 2 on bad input with nothing written, and the bags it
+reads: the package's own trial bags (lockstep, offline excitation), MCAP and SQLite3."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from aitsm_control.identification.cli import main
+from aitsm_control.identification.data import write_joint_states_bag
+from aitsm_control.identification.model import base_parameters
+from aitsm_control.plant import load_simulator_params
+from aitsm_control.trials.trial import find_config_file
+from aitsm_control.trials.trial import main as trial_main
+
+REPO = Path(__file__).resolve().parent.parent
+JOINTS = ('joint1', 'joint2')
+
+
+def _bag(path, m=5000, moving=True, **kwargs):
+    t = np.arange(m) * 1e-3
+    amp = 0.3 if moving else 0.0
+    pos = np.column_stack([amp * np.sin(2 * np.pi * 0.7 * t), amp * np.sin(2 * np.pi * t)])
+    vel = np.gradient(pos, 1e-3, axis=0)
+    eff = np.column_stack([10.0 + amp * np.sin(t), 1.8 + 0 * t])
+    args = dict(stamps_ns=np.arange(m, dtype=np.int64) * 1_000_000, joint_names=JOINTS,
+                position=pos, velocity=vel, effort=eff)
+    args.update(kwargs)
+    return write_joint_states_bag(path, **args)
+
+
+def _refused(capsys, tmp_path, argv, words):
+    out = tmp_path / 'out'
+    assert main(argv + ['--out', str(out)]) == 2
+    err = capsys.readouterr().err
+    assert 'identify: error:' in err and words in err, err
+    assert 'Traceback' not in err
+    assert not out.exists()          # nothing written
+
+
+def test_bad_input_exits_2_naming_it_and_writes_nothing(tmp_path, capsys):
+    _bag(tmp_path / 'topic', topic='/other')
+    _refused(capsys, tmp_path, [str(tmp_path / 'topic')], 'no joint_states topic')
+    _bag(tmp_path / 'joints', joint_names=('a', 'b'))
+    _refused(capsys, tmp_path, [str(tmp_path / 'joints')], "joints ['joint1', 'joint2']")
+    _bag(tmp_path / 'effort', effort=np.empty((5000, 0)))
+    _refused(capsys, tmp_path, [str(tmp_path / 'effort')], 'effort is empty')
+    _bag(tmp_path / 'velocity', velocity=np.empty((5000, 0)))
+    _refused(capsys, tmp_path, [str(tmp_path / 'velocity')], 'velocity is empty')
+    stamps = np.arange(5000, dtype=np.int64) * 1_000_000
+    stamps[3000:] += 50_000_000
+    _bag(tmp_path / 'gap', stamps_ns=stamps)
+    _refused(capsys, tmp_path, [str(tmp_path / 'gap')], 'a gap in the stamps')
+    _bag(tmp_path / 'still', moving=False)
+    _refused(capsys, tmp_path, [str(tmp_path / 'still')], 'too little motion')
+    _refused(capsys, tmp_path, [str(tmp_path / 'nothing')], 'no such file')
+    (tmp_path / 'empty').mkdir()
+    _refused(capsys, tmp_path, [str(tmp_path / 'empty')], 'not a rosbag2 bag')
+    bag = _bag(tmp_path / 'cut', m=20000)
+    mcap = next(bag.glob('*.mcap'))
+    mcap.write_bytes(mcap.read_bytes()[:-4000])
+    _refused(capsys, tmp_path, [str(bag)], 'unreadable bag')
+    good = _bag(tmp_path / 'good')
+    _refused(capsys, tmp_path, [str(good), '--fix', 'link_mass'], '--fix link_mass')
+    (tmp_path / 'bad.yaml').write_text('/**/simulator:\n  ros__parameters:\n    gravity: -1\n')
+    _refused(capsys, tmp_path, [str(good), '--init', str(tmp_path / 'bad.yaml')],
+             '--init')
+
+
+def test_non_finite_samples_are_dropped_and_counted_in_the_report(tmp_path):
+    # A real excitation (identify needs motion to fit), with NaNs put in.
+    out = tmp_path / 'trial'
+    assert trial_main(['--mode', 'offline', '--scenario', 'excitation', '--controller',
+                       'aitsm', '--excitation-duration', '20', '--out', str(out),
+                       '--no-plots']) == 0
+    bag = out / 'bags' / 'excitation_aitsm'
+    from aitsm_control.identification.data import read_bag
+    data = read_bag(bag, JOINTS)
+    seg = data.segments[0]
+    position = np.vstack([seg.q, seg.q[-1:]])
+    effort = np.vstack([seg.tau[:1], seg.tau])
+    velocity = np.vstack([seg.velocity, seg.velocity[-1:]])
+    position[5000, 0] = np.nan
+    effort[12000, 1] = np.inf
+    stamps = np.round(np.arange(position.shape[0]) * 1e6).astype(np.int64)
+    write_joint_states_bag(tmp_path / 'nan', stamps, JOINTS, position, velocity, effort)
+    assert main([str(tmp_path / 'nan'), '--out', str(tmp_path / 'id'), '--no-elastic',
+                 '--no-plots']) == 0
+    report = (tmp_path / 'id' / 'report.md').read_text()
+    assert 'dropped 2 (non finite)' in report
+    assert load_simulator_params(tmp_path / 'id' / 'simulator_identified.yaml')
+
+
+def test_the_console_script_runs_as_a_process(tmp_path):
+    script = Path(sys.executable).with_name('identify')
+    assert script.exists(), 'pip install -e . to create the console scripts'
+    proc = subprocess.run([str(script), '--help'], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0 and '--fix NAME,...' in proc.stdout
+    _bag(tmp_path / 'still', moving=False)
+    proc = subprocess.run([sys.executable, '-m', 'aitsm_control.identification.cli',
+                           str(tmp_path / 'still'), '--out', str(tmp_path / 'o')], cwd=REPO,
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2 and 'too little motion' in proc.stderr
+    assert not (tmp_path / 'o').exists()
+
+
+@pytest.mark.slow
+def test_an_offline_excitation_trial_bag_in_sqlite3_too_identifies_the_arm(tmp_path):
+    out = tmp_path / 'trial'
+    assert trial_main(['--mode', 'offline', '--scenario', 'excitation', '--controller',
+                       'aitsm', '--excitation-duration', '40', '--out', str(out),
+                       '--no-plots']) == 0
+    bag = out / 'bags' / 'excitation_aitsm'
+    assert (bag / 'metadata.yaml').is_file()
+    from aitsm_control.identification.data import read_bag
+    seg = read_bag(bag, JOINTS).segments[0]
+    stamps = np.round(seg.t * 1e9).astype(np.int64)
+    write_joint_states_bag(tmp_path / 'sqlite', stamps, JOINTS, seg.q,
+                           seg.velocity, np.vstack([seg.tau[:1], seg.tau[:-1]]),
+                           storage='sqlite3')
+    assert list((tmp_path / 'sqlite').glob('*.db3'))
+    shipped = load_simulator_params(find_config_file('simulator.yaml'))
+    for name, path in (('mcap', bag), ('sqlite3', tmp_path / 'sqlite')):
+        assert main([str(path), '--out', str(tmp_path / name), '--no-plots']) == 0
+        found = load_simulator_params(tmp_path / name / 'simulator_identified.yaml')
+        # the shipped arm, found again
+        np.testing.assert_allclose(base_parameters(found), base_parameters(shipped),
+                                   rtol=0.02)
+
+
+def test_the_excitation_trial_is_offline_only_for_now(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        trial_main(['--mode', 'lockstep', '--scenario', 'excitation', '--out',
+                    str(tmp_path / 'x')])
+    assert exit_info.value.code == 2
+    assert 'only --mode offline' in capsys.readouterr().err
+    assert not (tmp_path / 'x').exists()
+
+
+@pytest.mark.slow
+def test_the_package_s_own_lockstep_trial_bag_is_read_either_way(tmp_path, domain):
+    # trial --mode lockstep through the real simulator, controller and recorder nodes;
+    # --record all keeps joint_states next to controller/state.
+    out = tmp_path / 'ls'
+    proc = subprocess.run([sys.executable, '-m', 'aitsm_control.trials.trial', '--mode',
+                           'lockstep', '--scenario', 'one', '--period', '20', '--controller',
+                           'aitsm', '--record', 'all', '--run-period', '8', '--no-plots',
+                           '--out', str(out)], cwd=REPO, capture_output=True, text=True,
+                          timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    bag = out / 'bags' / 'one_aitsm_T8'
+    from aitsm_control.recording.bag_io import list_topics
+    topics = list_topics(bag)
+    js = [t for t in topics if t.endswith('/joint_states')]
+    state = [t for t in topics if t.endswith('/controller/state')]
+    assert js and state
+    results = {}
+    for label, topic in (('joint_states', js[0]), ('state', state[0])):
+        assert main([str(bag), '--topic', topic, '--out', str(tmp_path / label),
+                     '--no-plots', '--no-elastic']) == 0
+        results[label] = load_simulator_params(tmp_path / label / 'simulator_identified.yaml')
+    # the same samples either way: the command of tick k is the effort of sample k + 1
+    np.testing.assert_allclose(base_parameters(results['joint_states']),
+                               base_parameters(results['state']), rtol=1e-3)
