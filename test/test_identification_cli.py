@@ -164,3 +164,12 @@ def test_the_package_s_own_lockstep_trial_bag_is_read_either_way(tmp_path, domai
     # the same samples either way: the command of tick k is the effort of sample k + 1
     np.testing.assert_allclose(base_parameters(results['joint_states']),
                                base_parameters(results['state']), rtol=1e-3)
+    # and the identified file runs the simulator node: a lockstep trial on it
+    identified = tmp_path / 'joint_states' / 'simulator_identified.yaml'
+    proc = subprocess.run([sys.executable, '-m', 'aitsm_control.trials.trial', '--mode',
+                           'lockstep', '--scenario', 'one', '--period', '20', '--controller',
+                           'aitsm', '--run-period', '4', '--no-plots', '--sim-params',
+                           str(identified), '--out', str(tmp_path / 'again')], cwd=REPO,
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert (tmp_path / 'again' / 'bags' / 'one_aitsm_T4' / 'metadata.yaml').is_file()
