@@ -47,7 +47,9 @@ def outcome(tmp_path_factory):
                         TRUE)
     bag = write_run_bag(record, TRUE, tmp / 'excitation')
     argv = [str(bag), '--out', str(tmp / 'out')]
-    return run(build_parser().parse_args(argv), argv)
+    out = run(build_parser().parse_args(argv), argv)
+    out['bag'] = bag
+    return out
 
 
 def test_identifiable_combinations_are_recovered_within_a_few_percent(outcome):
@@ -136,3 +138,25 @@ def test_the_identified_file_predicts_the_closed_loop_far_better_than_the_shippe
     tau_sh, err_sh = _lowpassed_differences(spec, LAW, SHIPPED)
     np.testing.assert_array_less(tau_id, 0.1 * tau_sh)
     np.testing.assert_array_less(err_id, 0.25 * err_sh)
+
+
+def test_fix_keeps_values_and_the_rest_still_reproduces_the_combinations(outcome, tmp_path):
+    # Masses kept at the (wrong) starting ones: the centres of mass and inertias take up the
+    # identified combinations. Two bags (the same one twice) and a validation bag.
+    bag = str(outcome['bag'])
+    argv = [bag, bag, '--validate', bag, '--fix', 'link_masses,motor_inertia[1]',
+            '--no-elastic', '--no-plots', '--out', str(tmp_path / 'fixed')]
+    fixed = run(build_parser().parse_args(argv), argv)
+    result = fixed['result']
+    assert fixed['data'].n_samples == 2 * outcome['data'].n_samples
+    assert result.params.link_masses == SHIPPED.link_masses
+    assert result.params.motor_inertia[1] == SHIPPED.motor_inertia[1]
+    assert result.status['link_masses[0]'] == 'kept (--fix)'
+    assert result.status['link_com[1]'].startswith('set from')
+    # IM2 is kept with joint 2's motor inertia; the other eight are fitted and reproduced
+    assert result.base.status[BASE_NAMES.index('IM2')] == 'kept (--fix)'
+    fitted = [i for i, st in enumerate(result.base.status) if st == 'identified']
+    assert len(fitted) == 8
+    np.testing.assert_allclose(base_parameters(result.params)[fitted],
+                               result.base.estimate[fitted], rtol=1e-6)
+    assert f'validation: {bag}' in fixed['written']['report'].read_text()
