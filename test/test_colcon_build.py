@@ -16,10 +16,8 @@ import time
 from pathlib import Path
 
 import pytest
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
 
+from aitsm_control.ros.spinning import BackgroundNode
 from aitsm_control.trials.conformance import JointStateCollector
 
 pytestmark = pytest.mark.slow
@@ -109,29 +107,21 @@ def ws_symlink(tmp_path_factory):
     return build(tmp_path_factory.mktemp('ws_symlink'), '--symlink-install')
 
 
-class Probe:
-    """A node in this process in the test's domain."""
+class Probe(BackgroundNode):
+    """A node in this process in the test's domain, spun on a thread of its own."""
 
     def __init__(self, domain):
-        self.ctx = rclpy.Context()
-        rclpy.init(context=self.ctx, domain_id=domain)
-        self.node = Node('build_probe', context=self.ctx)
-        self.ex = SingleThreadedExecutor(context=self.ctx)
-        self.ex.add_node(self.node)
+        super().__init__('build_probe', domain_id=domain)
         self.col = JointStateCollector(self.node)
+        self.start()
 
     def spin_until(self, pred, timeout):
         end = time.monotonic() + timeout
         while time.monotonic() < end:
             if pred():
                 return True
-            self.ex.spin_once(timeout_sec=0.05)
+            time.sleep(0.05)
         return pred()
-
-    def close(self):
-        self.ex.shutdown()
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.ctx)
 
 
 def start_and_stop(ws, domain, cmd, ready, tmp_path, timeout=60.0):

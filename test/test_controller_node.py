@@ -447,7 +447,7 @@ class TestRunningController:
         ('gamma1', 1.5, 'Parameter gamma1 out of range Min: 0.0, Max: 1.0'),  # rclpy's range
         ('gamma1', 1.0, "parameter 'gamma1' = 1.0 is out of range: must be in (0, 1)"),
         ('k1', [0.3], "parameter 'k1' = [0.3] has 1 values, expected 2 (one per joint)"),
-        ('k1', [0.3, -0.1], "'k1' = [0.3, -0.1] is out of range: each value must be in > 0"),
+        ('k1', [0.3, -0.1], "'k1' = [0.3, -0.1] is out of range: each value must be > 0"),
         ('mu2', [4.0, 12.0], 'must satisfy mu2 > mu1 > 0 per joint'),
         ('theta0', [0.3, 0.0], 'must satisfy 0 <= theta0 <= theta_max per joint'),
         ('velocity_cutoff_hz', 600.0, 'below the Nyquist frequency 500 Hz'),

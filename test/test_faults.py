@@ -42,6 +42,7 @@ from aitsm_control.nodes.controller import ControllerNode
 from aitsm_control.nodes.controller_diagnostics import safety_status
 from aitsm_control.nodes.simulator import SimulatorNode
 from aitsm_control.ros.spinning import BackgroundNode
+from aitsm_control.trials.trial_nodes import domain_ids
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / 'config'
@@ -50,9 +51,6 @@ LIMIT = 40.0
 MARGIN = 10.0           # process tests: 10x the claim, see the module docstring
 START_TIMEOUT = 60.0
 
-
-def _domain():
-    return random.SystemRandom().randint(1, 101)
 
 
 def _namespace():
@@ -254,7 +252,7 @@ def test_trigger_state_runs_the_watchdog_on_its_own_timer(rig):
 @pytest.fixture
 def ros_context():
     ctx = Context()
-    rclpy.init(context=ctx, domain_id=_domain())
+    rclpy.init(context=ctx, domain_id=domain_ids(1)[0])
     made = []
 
     def node(**overrides):
@@ -320,7 +318,7 @@ def test_invalid_safety_parameters_at_start_up_are_refused(ros_context):
 # ============================================================ in-process simulator
 def test_simulator_clamps_drops_and_counts_bad_commands():
     ctx = Context()
-    rclpy.init(context=ctx, domain_id=_domain())
+    rclpy.init(context=ctx, domain_id=domain_ids(1)[0])
     try:
         n = SimulatorNode(context=ctx)
         n._timer.cancel()
@@ -334,7 +332,7 @@ def test_simulator_clamps_drops_and_counts_bad_commands():
         for bad in ([math.nan, 0.0], [0.0, math.inf], [-math.inf, 0.0]):
             n._on_joint_command(js(bad))
             n._on_array_command(Float64MultiArray(data=bad))
-        assert n.stats.commands_dropped == 6 and n._cmd.tolist() == [1.0, 2.0]
+        assert n.stats.commands_dropped == 6 and n.command.tolist() == [1.0, 2.0]
         n._on_joint_command(js([1e9, -41.0]))
         assert n.stats.commands_clamped == 1
         n._on_timer()
@@ -347,7 +345,7 @@ def test_simulator_clamps_drops_and_counts_bad_commands():
 
 def test_simulator_command_timeout_applies_zero_until_commands_return():
     ctx = Context()
-    rclpy.init(context=ctx, domain_id=_domain())
+    rclpy.init(context=ctx, domain_id=domain_ids(1)[0])
     try:
         n = SimulatorNode(context=ctx)
         n._timer.cancel()
@@ -383,7 +381,8 @@ def test_simulator_command_timeout_applies_zero_until_commands_return():
         off._on_timer()
         assert off.arm.measure()[2].tolist() == [5.0, 1.0]    # 0 = off: held forever
         off.destroy_node()
-        with pytest.raises(ValueError, match='command_timeout: bad value -1.0'):
+        with pytest.raises(ValueError, match=r"parameter 'command_timeout' = -1.0 is out of "
+                           r'range: must be >= 0'):
             SimulatorNode(context=ctx, parameter_overrides=[
                 Parameter('command_timeout', value=-1.0)])
     finally:
@@ -511,7 +510,7 @@ def udp_only(monkeypatch):
 def test_kill_the_simulator_then_the_controller(tmp_path, udp_only):
     """kill -9 the simulator: zero effort within state_timeout, a clean restart with a new
     simulator; then kill -9 the controller: the simulator falls to zero torque."""
-    domain, ns = _domain(), _namespace()
+    domain, ns = domain_ids(1)[0], _namespace()
     lis = Listener(domain, ns)
     sim = simulator(domain, ns, tmp_path / 'sim1.log')
     ctl = controller(domain, ns, tmp_path / 'ctl.log')
@@ -576,7 +575,7 @@ def test_kill_the_simulator_then_the_controller(tmp_path, udp_only):
 @pytest.mark.slow
 def test_a_diverging_simulation_stops_with_an_error_instead_of_publishing_it(tmp_path):
     # RK4 at 0.1 ms is unstable with cables this stiff: the state grows without bound.
-    domain, ns = _domain(), _namespace()
+    domain, ns = domain_ids(1)[0], _namespace()
     lis = Listener(domain, ns)
     sim = simulator(domain, ns, tmp_path / 'sim.log', '-p', 'hold_until_first_command:=false',
                     '-p', 'cable_stiffness:=[1.0e9, 1.0e9]')
@@ -606,7 +605,7 @@ def test_recorder_on_a_full_disk_fails_clearly_and_leaves_a_readable_bag(tmp_pat
     if mounted.returncode != 0:
         mnt.rmdir()
         pytest.skip(f'cannot mount a tmpfs here: {mounted.stderr.strip()}')
-    domain = _domain()
+    domain = domain_ids(1)[0]
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain)
     try:

@@ -357,7 +357,7 @@ def test_from_mapping_defaults_and_replace():
 @pytest.mark.parametrize(
     'mapping, key, fragment',
     [
-        ({'link_masses': [2.5]}, 'link_masses', '2 values'),
+        ({'link_masses': [2.5]}, 'link_masses', 'expected 2 (one per joint)'),
         ({'link_masses': [2.5, -1.2]}, 'link_masses', '> 0'),
         ({'cable_stiffness': ['stiff', 800]}, 'cable_stiffness', "'stiff'"),
         ({'gravity': 'abc'}, 'gravity', "'abc'"),
@@ -380,7 +380,8 @@ def test_bad_parameters_raise(mapping, key, fragment):
 
 
 def test_bad_value_named_with_value():
-    with pytest.raises(ValueError, match=r'link_masses\[1\].*-1\.2.*> 0'):
+    with pytest.raises(ValueError, match=r"'link_masses' = \[2\.5, -1\.2\] is out of range: "
+                       r'each value must be > 0 \[kg\]'):
         ArmParams.from_mapping({'link_masses': [2.5, -1.2]})
     with pytest.raises(ValueError, match='payload_kg'):
         ArmParams().replace(payload_kg=-0.1)
@@ -407,6 +408,16 @@ def test_load_errors_name_the_path(tmp_path):
     nokey.write_text('controller:\n  ros__parameters: {}\n')
     with pytest.raises(ValueError, match=r'nokey\.yaml'):
         load_simulator_params(nokey)
+
+
+def test_unknown_key_of_a_params_file_is_warned_about_and_ignored(tmp_path):
+    # As the simulator node does: the key and the known ones are named, the rest applies.
+    path = tmp_path / 'typo.yaml'
+    path.write_text('simulator:\n  ros__parameters:\n    payload_kgg: 0.5\n    gravity: 9.0\n')
+    with pytest.warns(UserWarning, match=r"typo\.yaml: ignoring parameter\(s\) 'payload_kgg': "
+                      r'unknown to the simulated arm; its parameters are: .*payload_kg'):
+        params = load_simulator_params(path)
+    assert params.gravity == 9.0 and params.payload_kg == 0.0
 
 
 def test_import_does_not_load_rclpy():

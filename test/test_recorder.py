@@ -6,11 +6,9 @@ its own, publishes from this process, stops the recorder with a signal and reads
 """
 
 import os
-import random
 import re
 import signal
 import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -35,7 +33,9 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from aitsm_control.nodes import recorder as recorder_node
+from aitsm_control.nodes import recorder_parameters
 from aitsm_control.recording import bag_io
+from aitsm_control.trials.processes import RunProcesses
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -50,69 +50,36 @@ STOP_TIMEOUT_S = 60.0
 
 # ------------------------------------------------------------------------------ helpers
 @pytest.fixture
-def domain_id():
-    """A ROS domain of this test's own, in this process and for the recorder."""
-    domain = random.randint(1, 200)
-    previous = os.environ.get('ROS_DOMAIN_ID')
-    os.environ['ROS_DOMAIN_ID'] = str(domain)
-    yield domain
-    if previous is None:
-        os.environ.pop('ROS_DOMAIN_ID', None)
-    else:
-        os.environ['ROS_DOMAIN_ID'] = previous
-
-
-@pytest.fixture
-def ros_context(domain_id):
+def ros_context(domain):
     """An rclpy context on the test's domain, shut down afterwards."""
     context = rclpy.Context()
-    rclpy.init(context=context, domain_id=domain_id)
+    rclpy.init(context=context, domain_id=domain)
     yield context
     context.try_shutdown()
 
 
 class RecorderProcess:
-    """``python -m aitsm_control.nodes.recorder`` with its output collected line by line."""
+    """``python -m aitsm_control.nodes.recorder`` (started by :class:`RunProcesses`), with
+    its output read back from its log."""
 
-    def __init__(self, domain_id, args, cwd=None):
-        env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), PYTHONUNBUFFERED='1')
-        env['PYTHONPATH'] = os.pathsep.join(
-            p for p in (str(REPO), env.get('PYTHONPATH', '')) if p
-        )
-        # Line-buffered console output so lines can be waited for while it runs.
-        env['RCUTILS_LOGGING_BUFFERED_STREAM'] = '0'
-        self.process = subprocess.Popen(
-            [sys.executable, '-m', 'aitsm_control.nodes.recorder', *args],
-            env=env,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-            cwd=cwd,
-        )
-        self.lines = []
-        self._reader = threading.Thread(target=self._collect, daemon=True)
-        self._reader.start()
-
-    def _collect(self):
-        for line in self.process.stdout:
-            self.lines.append(line)
+    def __init__(self, domain, args, log_dir, cwd=None):
+        args = [str(a) for a in args]
+        split = args.index('--ros-args') if '--ros-args' in args else len(args)
+        procs = RunProcesses('', domain, log_dir, cwd=cwd)
+        self._node = procs.start(f'recorder-{time.monotonic_ns()}',
+                                 'aitsm_control.nodes.recorder', args[split + 1:], args[:split])
+        self.process = self._node.popen
 
     @property
     def output(self):
-        return ''.join(self.lines)
+        return self._node.text()
 
     def wait_for(self, text, timeout=STARTUP_TIMEOUT_S):
         """Wait until a line containing ``text`` was printed."""
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if text in self.output:
-                return
-            if self.process.poll() is not None:
-                self._reader.join(5)
-                if text in self.output:
-                    return
-                pytest.fail(f'recorder exited ({self.process.returncode}):\n{self.output}')
-            time.sleep(0.05)
+        if self._node.wait_for(text, timeout):
+            return
+        if self.process.poll() is not None:
+            pytest.fail(f'recorder exited ({self.process.returncode}):\n{self.output}')
         pytest.fail(f'recorder never printed {text!r}:\n{self.output}')
 
     def stop(self, signal_number=signal.SIGINT):
@@ -122,13 +89,11 @@ class RecorderProcess:
 
     def wait(self, timeout=STOP_TIMEOUT_S):
         try:
-            code = self.process.wait(timeout=timeout)
+            return self.process.wait(timeout=timeout)
         except subprocess.TimeoutExpired:
             self.process.kill()
             self.process.wait()
             pytest.fail(f'recorder did not exit within {timeout} s:\n{self.output}')
-        self._reader.join(5)
-        return code
 
     def kill(self):
         if self.process.poll() is None:
@@ -142,12 +107,13 @@ class RecorderProcess:
 
 
 @pytest.fixture
-def start_recorder(domain_id):
+def start_recorder(domain, tmp_path_factory):
     """Start recorder processes; kill any still running at the end of the test."""
     started = []
+    log_dir = tmp_path_factory.mktemp('recorder_logs')   # not in the test's output directory
 
     def start(*args, cwd=None):
-        recorder = RecorderProcess(domain_id, [str(a) for a in args], cwd=cwd)
+        recorder = RecorderProcess(domain, args, log_dir, cwd=cwd)
         started.append(recorder)
         return recorder
 
@@ -375,7 +341,7 @@ def test_sigterm_mid_recording_leaves_a_readable_bag_with_all_received(
     node.destroy_node()
 
 
-def test_existing_output_is_refused_and_left_untouched(tmp_path, domain_id, start_recorder):
+def test_existing_output_is_refused_and_left_untouched(tmp_path, domain, start_recorder):
     bag_dir = tmp_path / 'previous_trial'
     bag_dir.mkdir()
     kept = bag_dir / 'metadata.yaml'
@@ -393,9 +359,13 @@ def test_existing_output_is_refused_and_left_untouched(tmp_path, domain_id, star
 
 
 def test_default_output_is_a_dated_bag_in_the_working_directory(tmp_path, start_recorder):
-    recorder = start_recorder('--ros-args', '-p', "controller_node:=''", cwd=tmp_path)
+    # An unknown parameter (a typo) is warned about, naming the known ones, and ignored.
+    recorder = start_recorder('--ros-args', '-p', "controller_node:=''", '-p', 'drain_idle:=0.5',
+                              cwd=tmp_path)
     recorder.wait_for('recording to rosbag2_')
     assert recorder.stop() == 0, recorder.output
+    assert "ignoring parameter(s) 'drain_idle': unknown to the recorder; its parameters " \
+        'are: ' in recorder.output and 'drain_idle_s' in recorder.output
     (bag_dir,) = tmp_path.iterdir()
     assert re.fullmatch(r'rosbag2_\d{4}_\d\d_\d\d-\d\d_\d\d_\d\d', bag_dir.name)
     assert (bag_dir / 'metadata.yaml').is_file()
@@ -405,7 +375,7 @@ def test_default_output_is_a_dated_bag_in_the_working_directory(tmp_path, start_
         assert bag.message_count == sum(t.message_count for t in bag.topics.values())
 
 
-def test_unwritable_output_gives_a_clear_error(tmp_path, domain_id, start_recorder):
+def test_unwritable_output_gives_a_clear_error(tmp_path, domain, start_recorder):
     not_a_directory = tmp_path / 'a_file'
     not_a_directory.write_text('')
     recorder = start_recorder(not_a_directory / 'bag')
@@ -415,10 +385,11 @@ def test_unwritable_output_gives_a_clear_error(tmp_path, domain_id, start_record
     assert 'Traceback' not in recorder.output
 
 
-def test_usage_errors_exit_2_without_traceback(tmp_path, domain_id, start_recorder):
+def test_usage_errors_exit_2_without_traceback(tmp_path, domain, start_recorder):
     conflicting = start_recorder(tmp_path / 'a', '--ros-args', '-p', f'output:={tmp_path}/b')
     bad_topics = start_recorder(tmp_path / 'c', '--ros-args', '-p', 'topics:=joint_states')
     bad_ros_args = start_recorder(tmp_path / 'd', '--ros-args', '-p', 'controller_node:=')
+    bad_drain = start_recorder(tmp_path / 'e', '--ros-args', '-p', 'drain_idle_s:=0.0')
     assert bad_ros_args.wait() == 2
     assert 'invalid ROS arguments' in bad_ros_args.output
     assert conflicting.wait() == 2
@@ -426,7 +397,9 @@ def test_usage_errors_exit_2_without_traceback(tmp_path, domain_id, start_record
     assert bad_topics.wait() == 2
     assert "expecting type 'STRING_ARRAY'" in bad_topics.output
     assert '(a list: -p "topics:=[joint_states, /clock]")' in bad_topics.output
-    for recorder in (conflicting, bad_topics, bad_ros_args):
+    assert bad_drain.wait() == 2
+    assert "parameter 'drain_idle_s' = 0.0 is out of range: must be > 0 [s]" in bad_drain.output
+    for recorder in (conflicting, bad_topics, bad_ros_args, bad_drain):
         assert 'Traceback' not in recorder.output
     assert not any(tmp_path.iterdir())
 
@@ -645,6 +618,27 @@ def test_messages_a_shallow_publisher_drops_are_counted_and_fail_the_run(
 def _process_cpu_seconds(pid):
     fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def test_docs_hold_the_generated_parameter_table():
+    doc = (REPO / 'docs' / 'recording.md').read_text()
+    assert recorder_parameters.parameter_table_markdown() in doc, (
+        'paste aitsm_control.nodes.recorder_parameters.parameter_table_markdown()')
+
+
+def test_parameters_are_checked_with_the_rule():
+    values = {s.name: s.default_value() for s in recorder_parameters.RECORDER_PARAMS}
+    parsed = recorder_parameters.check_parameters({**values, 'parameter_nodes': ['', 'sim']})
+    assert parsed['parameter_nodes'] == ['sim'] and parsed['executor'] == 'single'
+    for change, phrase in [
+        ({'topics': []}, "parameter 'topics' = [] is out of range: must be a non-empty list"),
+        ({'topics': ['a', '']}, "parameter 'topics' = ['a', ''] is out of range"),
+        ({'drain_max_s': -1.0}, "parameter 'drain_max_s' = -1.0 is out of range: must be >= 0"),
+        ({'executor': 'multi'}, "parameter 'executor' = 'multi': expected one of events, single"),
+    ]:
+        with pytest.raises(ValueError) as info:
+            recorder_parameters.check_parameters({**values, **change})
+        assert phrase in str(info.value)
 
 
 def test_bag_io_reports_missing_bags_and_topics(tmp_path):

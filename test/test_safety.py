@@ -235,7 +235,7 @@ def test_safety_values_accept_the_defaults_and_limits():
     ({'state_timeout': 'fast'}, 'expected a number'),
     ({'state_timeout': True}, 'expected a number'),
     ({'effort_rate_limit': [1.0]}, "'effort_rate_limit' = [1.0] has 1 values, expected 2"),
-    ({'effort_rate_limit': [-1.0, 0.0]}, 'finite and >= 0'),
+    ({'effort_rate_limit': [-1.0, 0.0]}, 'each value must be >= 0'),
     ({'effort_rate_limit': [math.inf, 0.0]}, 'finite and >= 0'),
     ({'effort_rate_limit': 5.0}, 'expected a list of 2 numbers'),
     ({'effort_rate_limit': ['a', 'b']}, 'expected a list of 2 numbers'),

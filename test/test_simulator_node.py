@@ -3,9 +3,6 @@ real subprocesses over DDS (each test in its own ROS_DOMAIN_ID) for the driver c
 
 import math
 import os
-import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 from types import SimpleNamespace
@@ -16,8 +13,6 @@ import rclpy
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import DescribeParameters, GetParameters, SetParameters
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -30,9 +25,14 @@ from aitsm_control.nodes.simulator import (
     SimulatorNode,
     parameter_table_markdown,
 )
+from aitsm_control.nodes.simulator_parameters import SETTINGS
 from aitsm_control.plant import ArmParams, FlexibleJointArm
+from aitsm_control.plant.params import IGNORED_KEYS
+from aitsm_control.ros.parameters import unknown_overrides
 from aitsm_control.ros.qos import publisher_qos
+from aitsm_control.ros.spinning import BackgroundNode
 from aitsm_control.trials.conformance import JointStateCollector
+from aitsm_control.trials.processes import RunProcesses
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / 'config' / 'simulator.yaml'
@@ -44,74 +44,45 @@ LIMIT = 40.0
 HOLDING = FlexibleJointArm(ArmParams()).gravity_torque(np.array(ArmParams().initial_positions))
 
 
-def ros_env(domain):
-    """Environment of a ROS subprocess: this source tree, its own domain, localhost only."""
-    env = dict(os.environ)
-    env['PYTHONPATH'] = os.pathsep.join(
-        [str(REPO)] + [p for p in env.get('PYTHONPATH', '').split(os.pathsep) if p])
-    env['ROS_DOMAIN_ID'] = str(domain)
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    env['PYTHONUNBUFFERED'] = '1'
-    return env
-
-
 class Sim:
-    """The simulator node in a subprocess; stopped with SIGINT on exit."""
+    """The simulator node in a subprocess (:class:`RunProcesses`); stopped with SIGINT on
+    exit."""
 
     def __init__(self, domain, tmp_path, *ros_args, params_file=CONFIG):
-        self.log = tmp_path / f'simulator-{time.monotonic_ns()}.log'
-        cmd = [sys.executable, '-m', 'aitsm_control.nodes.simulator', '--ros-args']
-        if params_file is not None:
-            cmd += ['--params-file', str(params_file)]
-        cmd += list(ros_args)
-        self.cmd = cmd
-        self.env = ros_env(domain)
+        self._procs = RunProcesses('', domain, tmp_path, cwd=REPO)
+        self._name = f'simulator-{time.monotonic_ns()}'
+        self._args = (['--params-file', str(params_file)] if params_file is not None else [])
+        self._args += list(ros_args)
         self.proc = None
         self.returncode = None
 
     def __enter__(self):
-        self._fh = open(self.log, 'w')
-        self.proc = subprocess.Popen(self.cmd, env=self.env, stdout=self._fh,
-                                     stderr=subprocess.STDOUT, cwd=REPO)
+        self.proc = self._procs.start(self._name, 'aitsm_control.nodes.simulator',
+                                      self._args).popen
         return self
 
     def output(self):
-        return self.log.read_text()
+        return self._procs.procs[self._name].text()
 
     def stop(self):
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        self.returncode = self.proc.returncode
-        self._fh.close()
+        self.returncode = self._procs.stop(self._name, grace_s=15.0)
         return self.returncode
 
     def __exit__(self, *exc):
         self.stop()
 
 
-class Probe:
-    """A node in this process, in the test's domain: collects joint_states, sends commands."""
+class Probe(BackgroundNode):
+    """A node in this process, in the test's domain, spun on a thread of its own: collects
+    joint_states, sends commands, calls services."""
 
     def __init__(self, domain):
-        self.ctx = rclpy.Context()
-        rclpy.init(context=self.ctx, domain_id=domain)
-        self.node = Node('probe', context=self.ctx)
-        self.ex = SingleThreadedExecutor(context=self.ctx)
-        self.ex.add_node(self.node)
+        super().__init__('probe', domain_id=domain)
         self.col = JointStateCollector(self.node)
         self.js_pub = self.node.create_publisher(JointState, 'joint_commands', publisher_qos())
         self.arr_pub = self.node.create_publisher(
             Float64MultiArray, 'controller/commands', publisher_qos())
-
-    def close(self):
-        self.ex.shutdown()
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.ctx)
+        self.start()
 
     def __enter__(self):
         return self
@@ -124,13 +95,11 @@ class Probe:
         while time.monotonic() < end:
             if pred():
                 return True
-            self.ex.spin_once(timeout_sec=0.01)
+            time.sleep(0.01)
         return pred()
 
     def spin_for(self, seconds):
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            self.ex.spin_once(timeout_sec=0.01)
+        time.sleep(seconds)
 
     def wait_started(self, sim, timeout=30.0):
         ok = self.spin_until(
@@ -151,7 +120,7 @@ class Probe:
         return list(self.col.last.effort)
 
     def effort_becomes(self, want, send=None, timeout=5.0):
-        """Spin (re-sending with `send` every 10 ms) until the reported effort is `want`."""
+        """Wait (re-sending with `send` every 10 ms) until the reported effort is `want`."""
         end = time.monotonic() + timeout
         while time.monotonic() < end:
             if send is not None:
@@ -214,8 +183,7 @@ def test_every_config_key_is_declared_with_unit_and_description(node):
                              'commands_array_topic']:
         assert n.has_parameter(key), key
         d = n.describe_parameter(key)
-        assert d.description and d.description.endswith(']'), key
-        assert 'unit: ' in d.additional_constraints, key
+        assert d.description and d.description.endswith(f'[{PARAMETERS[key].unit}]'), key
         assert d.read_only == (key != 'payload_kg'), key
     assert set(PARAMETERS) >= set(keys)
     assert n.get_parameter('hold_until_first_command').value is True
@@ -227,6 +195,9 @@ def test_every_plant_parameter_is_a_node_parameter():
     import dataclasses
 
     assert {f.name for f in dataclasses.fields(ArmParams)} <= set(PARAMETERS)
+    # The plant loader skips the node's settings by name: the two lists agree.
+    settings = {spec.name for spec in SETTINGS}
+    assert settings - {'command_timeout'} == IGNORED_KEYS - {'use_sim_time'}
 
 
 def test_config_values_reach_the_plant(node):
@@ -238,10 +209,9 @@ def test_config_values_reach_the_plant(node):
 
 @pytest.mark.parametrize('overrides, words', [
     ({'payload_kg': -1.0}, ['payload_kg', '-1.0', '>= 0']),
-    ({'link_masses': [2.5]}, ['link_masses', 'list of 2']),
+    ({'link_masses': [2.5]}, ['link_masses', 'expected 2']),
     ({'integration_dt': 0.0003}, ['integration_dt', 'dividing']),
     ({'hold_until_first_command': 'yes'}, ['hold_until_first_command', 'bool']),
-    ({'payload_kgg': 0.5}, ['unknown', 'payload_kgg']),
     ({'command_topic': 'a b'}, ['command_topic', 'topic name']),
 ])
 def test_bad_parameters_raise_a_named_error(node, overrides, words):
@@ -249,6 +219,14 @@ def test_bad_parameters_raise_a_named_error(node, overrides, words):
         node(**overrides)
     for w in words:
         assert w in str(err.value)
+
+
+def test_an_unknown_parameter_is_ignored_not_fatal(node):
+    # As ROS nodes do (and the controller): warned about, naming it and the known ones.
+    n = node(payload_kgg=0.5)
+    assert not n.has_parameter('payload_kgg')
+    assert unknown_overrides(n) == ['payload_kgg']
+    assert n.arm.payload_kg == 0.0
 
 
 def test_live_payload_validation(node):
@@ -282,9 +260,9 @@ def test_command_matching_in_process(node):
     n._on_array_command(Float64MultiArray(data=[1.0, math.inf]))
     assert n.stats.commands_dropped == 6 and not n.released
     n._on_joint_command(js(['gripper', 'joint2', 'joint1'], [9.0, -2.0, 3.0]))
-    assert n.released and n._cmd.tolist() == [3.0, -2.0]
+    assert n.released and n.command.tolist() == [3.0, -2.0]
     n._on_array_command(Float64MultiArray(data=[50.0, -1.0]))
-    assert n._cmd.tolist() == [50.0, -1.0] and n.stats.commands_clamped == 1
+    assert n.command.tolist() == [50.0, -1.0] and n.stats.commands_clamped == 1
     n._on_timer()
     assert n.arm.measure()[2].tolist() == [LIMIT, -1.0]
 
@@ -301,11 +279,11 @@ def test_held_arm_does_not_move_in_process(node):
     q = n.arm.state
     _callbacks(n, 50)
     assert np.array_equal(n.arm.state, q) and n.arm.tick == 0
-    assert n.stats.ticks == n._plant_ticks >= 50        # time went on: a sample per tick
+    assert n.stats.ticks == n.plant_ticks >= 50        # time went on: a sample per tick
     free = node(hold_until_first_command=False)
     _callbacks(free, 50)
     # every plant tick due by the clock was run (some callbacks catch up more than one)
-    assert free.arm.tick == free._plant_ticks == free.stats.ticks >= 50
+    assert free.arm.tick == free.plant_ticks == free.stats.ticks >= 50
     assert free.arm.q[0] < q[0]                         # zero torque: joint 1 sags
 
 
@@ -339,7 +317,7 @@ def test_a_long_stall_is_replayed_only_up_to_the_cap(node):
     n._on_timer()
     assert n.arm.tick == 1 + MAX_CATCH_UP_TICKS and len(stamps) == n.arm.tick
     assert n.stats.skipped_ticks >= 14
-    assert n._plant_ticks == n.arm.tick + n.stats.skipped_ticks
+    assert n.plant_ticks == n.arm.tick + n.stats.skipped_ticks
     gaps = np.diff(stamps) // 1_000_000
     assert gaps[0] == 1 + n.stats.skipped_ticks and set(gaps[1:]) == {1}
 
@@ -468,22 +446,31 @@ def test_payload_set_live_through_the_parameter_service(domain, tmp_path):
 
 
 @pytest.mark.slow
+def test_unknown_key_of_a_params_file_is_warned_about(domain, tmp_path):
+    typo = tmp_path / 'typo.yaml'
+    typo.write_text('simulator:\n  ros__parameters:\n    link_mass: [1.0, 1.0]\n')
+    with Sim(domain, tmp_path, params_file=typo) as sim, Probe(domain) as probe:
+        probe.wait_started(sim)
+        assert sim.stop() == 0, sim.output()
+    out = sim.output()
+    assert "ignoring parameter(s) 'link_mass': unknown to the simulator node; its " \
+        'parameters are: ' in out and 'link_masses' in out, out
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize('text, code, words', [
     ('simulator:\n  ros__parameters:\n    payload_kg: -1.0\n', 1, ['payload_kg', '>= 0']),
-    ('simulator:\n  ros__parameters:\n    link_mass: [1.0, 1.0]\n', 1,
-     ['unknown', 'link_mass']),
     ('simulator:\n  ros__parameters:\n    gravity: fast\n', 1, ['gravity', 'double']),
     ('simulator:\n  ros__parameters:\n    payload_kg: [1\n', 2, ['params file']),
 ])
 def test_bad_params_file_gives_a_clear_error(domain, tmp_path, text, code, words):
     bad = tmp_path / 'bad.yaml'
     bad.write_text(text)
-    cmd = [sys.executable, '-m', 'aitsm_control.nodes.simulator', '--ros-args',
-           '--params-file', str(bad)]
-    r = subprocess.run(cmd, env=ros_env(domain), capture_output=True, text=True, timeout=60,
-                       cwd=REPO)
-    out = r.stdout + r.stderr
-    assert r.returncode == code, out
+    procs = RunProcesses('', domain, tmp_path, cwd=REPO)
+    proc = procs.start('simulator', 'aitsm_control.nodes.simulator', ['--params-file', bad])
+    proc.popen.wait(60)
+    out = proc.text()
+    assert procs.stop('simulator') == code, out
     for w in words:
         assert w in out, out
     assert 'Traceback' not in out

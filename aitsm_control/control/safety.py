@@ -35,6 +35,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from aitsm_control.core.schema import PER_JOINT, SCALAR, ParamSpec, by_name
+
 __all__ = [
     'FAULT_NAMES',
     'FAULT_NONE',
@@ -43,7 +45,9 @@ __all__ = [
     'SAFETY_PARAMS',
     'DIVERGED_POSITION',
     'DIVERGED_VELOCITY',
-    'SafetyParam',
+    'RECOVERED',
+    'SAFETY_PARAM_NAMES',
+    'TRIPPED',
     'SafetyValues',
     'StampOrder',
     'Watchdog',
@@ -316,40 +320,26 @@ def limit_command(tau, previous, max_step, q, dq, lower, upper, limit, out, flag
     return _limit_command(tau, previous, max_step, q, dq, lower, upper, limit, out, flags)
 
 
-@dataclass(frozen=True)
-class SafetyParam:
-    """A safety parameter of the controller node (descriptor and docs row)."""
-
-    name: str
-    kind: str          # 'scalar' or 'per_joint'
-    unit: str
-    default: float     # the value (of every joint, for 'per_joint')
-    description: str
-    constraints: str
-
-    def default_value(self, n_joints):
-        if self.kind == 'per_joint':
-            return [float(self.default)] * n_joints
-        return float(self.default)
-
-
+#: The controller's safety parameters (live), in the package's parameter schema.
 SAFETY_PARAMS = (
-    SafetyParam('state_timeout', 'scalar', 's', 0.01,
-                'No valid joint_states for this long: zero effort every tick, fault '
-                'reported, law restarted on recovery (steady clock; simulation time with '
-                'use_sim_time).', 'finite, >= 2/rate_hz'),
-    SafetyParam('effort_rate_limit', 'per_joint', 'N m/s', 0.0,
-                'Largest change of the commanded effort per second, applied after the law; '
-                '0 = off. Zero commands of a fault are not ramped.', 'finite, >= 0 per joint'),
-    SafetyParam('position_limits_lower', 'per_joint', 'rad', -math.inf,
-                'Lower joint limit: at or below it (and not moving back), negative effort is '
-                'set to 0 (ros2_control joint_limits rule); -inf = none.',
-                'not NaN, < upper per joint'),
-    SafetyParam('position_limits_upper', 'per_joint', 'rad', math.inf,
-                'Upper joint limit: at or above it (and not moving back), positive effort is '
-                'set to 0; inf = none.', 'not NaN, > lower per joint'),
+    ParamSpec('state_timeout', SCALAR, 's',
+              'No valid joint_states for this long: zero effort every tick, fault '
+              'reported, law restarted on recovery (steady clock; simulation time with '
+              'use_sim_time).', default=0.01, rule='>= 2/rate_hz'),
+    ParamSpec('effort_rate_limit', PER_JOINT, 'N m/s',
+              'Largest change of the commanded effort per second, applied after the law; '
+              '0 = off. Zero commands of a fault are not ramped.', lower=0.0, default=0.0),
+    ParamSpec('position_limits_lower', PER_JOINT, 'rad',
+              'Lower joint limit: at or below it (and not moving back), negative effort is '
+              'set to 0 (ros2_control joint_limits rule); -inf = none.', default=-math.inf,
+              finite=False, rule='< position_limits_upper'),
+    ParamSpec('position_limits_upper', PER_JOINT, 'rad',
+              'Upper joint limit: at or above it (and not moving back), positive effort is '
+              'set to 0; inf = none.', default=math.inf, finite=False,
+              rule='> position_limits_lower'),
 )
 SAFETY_PARAM_NAMES = tuple(p.name for p in SAFETY_PARAMS)
+_SAFETY_BY_NAME = by_name(SAFETY_PARAMS)
 
 
 @dataclass(frozen=True)
@@ -365,21 +355,6 @@ class SafetyValues:
         """Per-tick effort step bound, ``inf`` where the rate limit is off."""
         r = self.effort_rate_limit
         return np.where(r > 0.0, r * dt, np.inf)
-
-
-def _is_number(v):
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
-
-
-def _per_joint(name, value, n, unit):
-    if (isinstance(value, (str, bytes)) or not hasattr(value, '__len__')
-            or not all(_is_number(v) for v in value)):
-        raise ValueError(f'parameter {name!r} = {value!r}: expected a list of {n} numbers '
-                         f'[{unit}]')
-    if len(value) != n:
-        raise ValueError(f'parameter {name!r} = {list(value)!r} has {len(value)} values, '
-                         f'expected {n} (one per joint)')
-    return np.array([float(v) for v in value])
 
 
 def check_safety_values(values, n_joints, dt):
@@ -402,25 +377,14 @@ def check_safety_values(values, n_joints, dt):
     ValueError
         Naming the parameter, its value and the rule.
     """
-    timeout = values['state_timeout']
-    if not _is_number(timeout):
-        raise ValueError(f"parameter 'state_timeout' = {timeout!r}: expected a number [s]")
-    timeout = float(timeout)
-    if not math.isfinite(timeout) or timeout < 2.0 * dt:
+    spec = _SAFETY_BY_NAME
+    timeout = spec['state_timeout'].parse(values['state_timeout'])
+    if timeout < 2.0 * dt:
         raise ValueError(f"parameter 'state_timeout' = {timeout!r} is out of range: must be "
                          f'finite and >= 2 control periods ({2.0 * dt:g} s) [s]')
-    rate = _per_joint('effort_rate_limit', values['effort_rate_limit'], n_joints, 'N m/s')
-    if not np.all(np.isfinite(rate)) or np.any(rate < 0.0):
-        raise ValueError(f"parameter 'effort_rate_limit' = {rate.tolist()!r} is out of range: "
-                         'each value must be finite and >= 0 (0 = off) [N m/s]')
-    lower = _per_joint('position_limits_lower', values['position_limits_lower'], n_joints,
-                       'rad')
-    upper = _per_joint('position_limits_upper', values['position_limits_upper'], n_joints,
-                       'rad')
-    for name, arr in (('position_limits_lower', lower), ('position_limits_upper', upper)):
-        if np.any(np.isnan(arr)):
-            raise ValueError(f'parameter {name!r} = {arr.tolist()!r} is out of range: NaN is '
-                             'not a limit (use -inf / inf for none) [rad]')
+    # Writeable copies: the compiled limits kernel is compiled for writeable arrays.
+    rate, lower, upper = (np.array(spec[name].parse(values[name], n_joints)) for name in (
+        'effort_rate_limit', 'position_limits_lower', 'position_limits_upper'))
     if not np.all(lower < upper):
         raise ValueError(f"parameter 'position_limits_lower' = {lower.tolist()!r} is out of "
                          'range: must satisfy position_limits_lower < position_limits_upper '

@@ -16,64 +16,22 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-# Kinds of parameter value.
-PER_JOINT = 'per_joint'  # list of floats, one per joint
-SCALAR = 'scalar'  # one float
-NAMES = 'names'  # list of strings
+# The spec class and the value kinds are the package's one parameter schema.
+from .schema import NAMES, PER_JOINT, SCALAR, ParamSpec
 
+__all__ = ['AITSM_SPECS', 'GAIN_CLASSES', 'ITSM_SPECS', 'NAMES', 'PER_JOINT', 'SCALAR', 'SPECS',
+           'STRUCTURAL_GAINS', 'AitsmGains', 'ItsmGains', 'ParamSpec', 'make_gains',
+           'parse_parameters']
 
-@dataclass(frozen=True)
-class ParamSpec:
-    """What one parameter is and which values it may take.
-
-    ``paper`` is the paper's value (``None`` where the paper gives none) and ``default`` the
-    package's default, which is the paper's value unless ``note`` says why not. The range
-    is ``lower < x`` (``lower_open``) or ``lower <= x``, and likewise ``upper``; ``None``
-    means unbounded. Cross-parameter rules (``mu2 > mu1``, ``theta0 <= theta_max``,
-    ``eta`` a multiple of ``dt``, cutoffs below Nyquist) are checked by the gain classes.
-    """
-
-    name: str
-    kind: str
-    unit: str
-    description: str
-    paper: object = None
-    lower: float | None = None
-    lower_open: bool = False
-    upper: float | None = None
-    upper_open: bool = False
-    note: str = ''
-    default: object = None
-
-    def range_text(self):
-        """The valid range in interval notation, e.g. ``(0, 1)`` or ``>= 0``."""
-        if self.kind == NAMES:
-            return 'distinct non-empty names'
-        lo, hi = self.lower, self.upper
-        if lo is not None and hi is not None:
-            return '{}{:g}, {:g}{}'.format(
-                '(' if self.lower_open else '[', lo, hi, ')' if self.upper_open else ']'
-            )
-        if lo is not None:
-            return '{} {:g}'.format('>' if self.lower_open else '>=', lo)
-        if hi is not None:
-            return '{} {:g}'.format('<' if self.upper_open else '<=', hi)
-        return 'any finite value'
-
-    def in_range(self, x):
-        """Element-wise: does ``x`` lie in the range? ``x`` is a finite ndarray."""
-        ok = np.ones(np.shape(x), dtype=bool)
-        if self.lower is not None:
-            ok &= (x > self.lower) if self.lower_open else (x >= self.lower)
-        if self.upper is not None:
-            ok &= (x < self.upper) if self.upper_open else (x <= self.upper)
-        return ok
+#: Gains that fix the size of the law's state (its history buffers): read-only in the node.
+STRUCTURAL_GAINS = ('joint_names', 'eta')
 
 
 def _spec(name, kind, unit, description, paper=None, lower=None, lower_open=False,
           upper=None, upper_open=False, note='', default=None):
     return ParamSpec(name, kind, unit, description, paper, lower, lower_open, upper,
-                     upper_open, note, paper if default is None else default)
+                     upper_open, note, paper if default is None else default,
+                     read_only=name in STRUCTURAL_GAINS)
 
 
 _POSITIVE = {'lower': 0.0, 'lower_open': True}
@@ -154,57 +112,13 @@ ITSM_SPECS = _COMMON_HEAD + [
 SPECS = {'aitsm': AITSM_SPECS, 'itsm': ITSM_SPECS}
 
 
-def _format_value(value):
-    if isinstance(value, np.ndarray):
-        value = value.tolist()
-    return repr(value)
-
-
-def _parse_names(spec, value):
-    if isinstance(value, str) or not hasattr(value, '__iter__'):
-        raise ValueError(f'parameter {spec.name!r} = {_format_value(value)}: expected a list '
-                         'of joint names')
-    names = tuple(value)
-    if not names or not all(isinstance(n, str) and n for n in names):
-        raise ValueError(f'parameter {spec.name!r} = {_format_value(value)}: expected a '
-                         'non-empty list of non-empty strings')
-    if len(set(names)) != len(names):
-        raise ValueError(f'parameter {spec.name!r} = {_format_value(value)}: joint names '
-                         'must be distinct')
-    return names
-
-
+# Kept for callers written before ParamSpec.parse existed; use spec.parse(value, n_joints).
 def _parse_number(spec, value):
-    # bool is an int subclass; a YAML 'true' is a typo, not 1.0.
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ValueError(f'parameter {spec.name!r} = {_format_value(value)}: expected a '
-                         f'number in {spec.range_text()} [{spec.unit}]')
-    x = float(value)
-    if not math.isfinite(x) or not spec.in_range(np.asarray(x)):
-        raise ValueError(f'parameter {spec.name!r} = {_format_value(value)} is out of '
-                         f'range: must be in {spec.range_text()} [{spec.unit}]')
-    return x
+    return spec.parse(value)
 
 
 def _parse_per_joint(spec, value, n_joints):
-    expected = f'a list of {n_joints} numbers, each in {spec.range_text()} [{spec.unit}]'
-    if isinstance(value, (str, bytes, bool)) or not hasattr(value, '__len__'):
-        raise ValueError(f'parameter {spec.name!r} = {_format_value(value)}: expected '
-                         f'{expected}')
-    items = list(value)
-    if any(isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating))
-           for v in items):
-        raise ValueError(f'parameter {spec.name!r} = {_format_value(value)}: expected '
-                         f'{expected}')
-    if len(items) != n_joints:
-        raise ValueError(f'parameter {spec.name!r} = {_format_value(value)} has '
-                         f'{len(items)} values, expected {n_joints} (one per joint)')
-    x = np.array(items, dtype=float)
-    if not np.all(np.isfinite(x)) or not np.all(spec.in_range(x)):
-        raise ValueError(f'parameter {spec.name!r} = {_format_value(value)} is out of '
-                         f'range: each value must be in {spec.range_text()} [{spec.unit}]')
-    x.setflags(write=False)
-    return x
+    return spec.parse(value, n_joints)
 
 
 def parse_parameters(kind, params):
@@ -236,14 +150,8 @@ def parse_parameters(kind, params):
     if missing:
         raise ValueError(f'missing parameter(s) {", ".join(map(repr, missing))} for '
                          f'controller kind {kind!r}')
-    names = _parse_names(_JOINT_NAMES, params['joint_names'])
-    parsed = {'joint_names': names}
-    for spec in specs:
-        if spec.kind == SCALAR:
-            parsed[spec.name] = _parse_number(spec, params[spec.name])
-        elif spec.kind == PER_JOINT:
-            parsed[spec.name] = _parse_per_joint(spec, params[spec.name], len(names))
-    return parsed
+    names = _JOINT_NAMES.parse(params['joint_names'])
+    return {spec.name: spec.parse(params[spec.name], len(names)) for spec in specs}
 
 
 def _check_common(g, dt):

@@ -76,7 +76,7 @@ def _fmt(value):
         return 'true' if value else 'false'
     if isinstance(value, float):
         return f'{value:g}'
-    return str(value)
+    return str(value) if value != '' else "''"
 
 
 def _is_number(value):

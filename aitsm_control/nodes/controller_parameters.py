@@ -15,13 +15,12 @@ on its own against the values in force; ``SetParametersAtomically`` brings the w
 accepted or refused together.
 """
 
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
-from rclpy.parameter import Parameter
+from rcl_interfaces.msg import SetParametersResult
 
 from aitsm_control.control import safety
 from aitsm_control.control.reference_sources import SinusoidSource
 from aitsm_control.core import SPECS, make_controller, make_gains
+from aitsm_control.core.schema import SCALAR, STRING, ParamSpec
 from aitsm_control.ros import spinning
 from aitsm_control.ros.parameters import (
     NODE_PARAM_BY_NAME,
@@ -29,23 +28,36 @@ from aitsm_control.ros.parameters import (
     REFERENCE_PARAMS,
     STRUCTURAL_GAINS,
     check_node_value,
-    coerce_to_double,
-    gain_default,
-    gain_descriptor,
+    coerce_to_declared,
+    declare_parameters,
     make_reference,
-    node_descriptor,
     parameter_mapping,
     python_value,
-    safety_descriptor,
+    warn_unknown,
 )
 
-__all__ = ['DEFAULT_LOOP_SPIN_US', 'DEFAULT_TIMER', 'TIMERS', 'ControllerParameters']
+__all__ = ['DEFAULT_LOOP_SPIN_US', 'DEFAULT_TIMER', 'TIMERS', 'TIMING_PARAMS',
+           'ControllerParameters']
 
 #: Values of the ``timer`` parameter (what calls the tick); docs/performance.md.
 TIMERS = ('loop', 'ros')
 DEFAULT_TIMER = 'loop'
 #: Default of ``loop_spin_us`` [us].
 DEFAULT_LOOP_SPIN_US = 0.0
+
+#: The loop-timing parameters (docs/performance.md), read-only.
+TIMING_PARAMS = (
+    spinning.executor_param(note='docs/performance.md'),
+    ParamSpec('timer', STRING, '-', 'What calls the tick with trigger: timer: loop = main() '
+              'calls it at absolute time.perf_counter deadlines between the executor '
+              'callbacks, in the same thread (steady time only; with use_sim_time the rclpy '
+              'timer is used); ros = an rclpy timer on the node clock (docs/performance.md).',
+              default=DEFAULT_TIMER, read_only=True, choices=TIMERS),
+    ParamSpec('loop_spin_us', SCALAR, 'us', 'timer: loop: busy-poll the executor this long '
+              'before each tick instead of sleeping (a tick on a CPU just woken from idle runs '
+              'slower); 0 = sleep to the deadline.', lower=0.0, default=DEFAULT_LOOP_SPIN_US,
+              read_only=True, rule='< 1e6 / rate_hz'),
+)
 
 
 class ControllerParameters:
@@ -96,17 +108,12 @@ class ControllerParameters:
         self.trigger = self._declare_node_param('trigger')
         specs = SPECS[kind]
         names_spec = next(s for s in specs if s.name == 'joint_names')
-        names = self._declare('joint_names', gain_default(names_spec),
-                              gain_descriptor(names_spec, len(names_spec.default)))
+        names = declare_parameters(node, [names_spec], len(names_spec.default))['joint_names']
         n = self.n_joints = len(names)
-        for spec in specs:
-            if spec.name != 'joint_names':
-                self._declare(spec.name, gain_default(spec), gain_descriptor(spec, n))
-        for name in REFERENCE_PARAMS:
-            p = NODE_PARAM_BY_NAME[name]
-            self._declare(name, p.default_value(n), node_descriptor(p))
-        for p in safety.SAFETY_PARAMS:   # watchdog and limits (docs/safety.md), live
-            self._declare(p.name, p.default_value(n), safety_descriptor(p))
+        declare_parameters(node, [spec for spec in specs if spec.name != 'joint_names'], n)
+        declare_parameters(node, [NODE_PARAM_BY_NAME[name] for name in REFERENCE_PARAMS], n)
+        # Watchdog and limits (docs/safety.md), live.
+        declare_parameters(node, safety.SAFETY_PARAMS, n)
         self._declare_timing(dt)
 
         self._gain_names = tuple(s.name for s in specs)
@@ -123,62 +130,21 @@ class ControllerParameters:
         self.joint_names = tuple(self.law.gains.joint_names)
 
     # ------------------------------------------------------------------ declaration
-    def _declare(self, name, default, descriptor):
-        """Declare one parameter; an integer override of a double parameter is converted."""
-        # rclpy keeps the --ros-args / params-file values in _parameter_overrides and takes
-        # them at declaration. 'rate_hz: 1000' or 'effort_limit: [30, 30]' are integers in
-        # YAML, which rclpy would refuse for a double parameter.
-        node = self._node
-        overrides = getattr(node, '_parameter_overrides', None)
-        if isinstance(overrides, dict) and name in overrides:
-            expected = Parameter.Type.from_parameter_value(default)
-            overrides[name] = coerce_to_double(overrides[name], expected)
-        try:
-            return python_value(node.declare_parameter(name, default, descriptor).value)
-        except InvalidParameterValueException:
-            # Outside the descriptor's floating_point_range: say it the core's way.
-            value = python_value(overrides[name].value) if name in (overrides or {}) else None
-            raise ValueError(f'parameter {name!r} = {value!r} is out of range: must be '
-                             f'{descriptor.additional_constraints}') from None
-        except InvalidParameterTypeException as exc:
-            raise ValueError(f'parameter {name!r}: {exc}') from None
-
     def _declare_node_param(self, name):
         """Declare and check one of :data:`~aitsm_control.ros.parameters.NODE_PARAMS`."""
-        p = NODE_PARAM_BY_NAME[name]
-        return check_node_value(name, self._declare(name, p.default, node_descriptor(p)))
-
-    def _declare_choice(self, name, default, choices, description):
-        """Declare a read-only string parameter that must be one of ``choices``."""
-        value = self._declare(name, default, ParameterDescriptor(
-            description=description, read_only=True,
-            additional_constraints='one of: ' + ', '.join(choices)))
-        if value not in choices:
-            raise ValueError(f'parameter {name!r} = {value!r} is out of range: must be one '
-                             f'of: {", ".join(choices)}')
-        return value
+        return check_node_value(name, declare_parameters(self._node,
+                                                         [NODE_PARAM_BY_NAME[name]])[name])
 
     def _declare_timing(self, dt):
-        """``executor``, ``timer`` and ``loop_spin_us`` (docs/performance.md)."""
-        self.executor_kind = self._declare_choice(
-            'executor', spinning.DEFAULT_EXECUTOR, spinning.EXECUTORS,
-            'Executor main() spins the node with: events = rclpy.experimental.EventsExecutor '
-            '(C++ dispatch, the lower jitter and CPU), single = rclpy SingleThreadedExecutor '
-            '(docs/performance.md).')
-        self.timer_kind = self._declare_choice(
-            'timer', DEFAULT_TIMER, TIMERS,
-            'What calls the tick with trigger: timer: loop = main() calls it at absolute '
-            'time.perf_counter deadlines between the executor callbacks, in the same '
-            'thread (steady time only; with use_sim_time the rclpy timer is used); ros = an '
-            'rclpy timer on the node clock (docs/performance.md).')
-        spin_us = self._declare('loop_spin_us', DEFAULT_LOOP_SPIN_US, ParameterDescriptor(
-            description='timer: loop: busy-poll the executor this long before each tick '
-            'instead of sleeping [us] (a tick on a CPU just woken from idle runs slower); '
-            f'0 = sleep to the deadline; default {DEFAULT_LOOP_SPIN_US:g}',
-            read_only=True, additional_constraints='0 <= loop_spin_us < 1e6 / rate_hz'))
-        if not 0.0 <= spin_us < dt * 1e6:
+        """``executor``, ``timer`` and ``loop_spin_us`` (:data:`TIMING_PARAMS`)."""
+        values = declare_parameters(self._node, TIMING_PARAMS)
+        parsed = {spec.name: spec.parse(values[spec.name]) for spec in TIMING_PARAMS}
+        self.executor_kind = parsed['executor']
+        self.timer_kind = parsed['timer']
+        spin_us = parsed['loop_spin_us']
+        if not spin_us < dt * 1e6:
             raise ValueError(f"parameter 'loop_spin_us' = {spin_us!r} is out of range: must "
-                             f'be in [0, {dt * 1e6:g}) (the period)')
+                             f'be in [0, {dt * 1e6:g}) (the period) [us]')
         self.loop_spin = spin_us * 1e-6
 
     # ------------------------------------------------------------------ values
@@ -202,10 +168,7 @@ class ControllerParameters:
         node.add_on_set_parameters_callback(self.on_set)
         log = node.get_logger()
         overrides = getattr(node, '_parameter_overrides', None) or {}
-        unknown = sorted(k for k in overrides if not node.has_parameter(k))
-        if unknown:
-            log.warning(f'ignoring parameter(s) {", ".join(map(repr, unknown))}: not '
-                        f'parameters of controller_type {self.kind!r}')
+        warn_unknown(node, f'controller_type {self.kind!r}')
         ours = self._gain_names + REFERENCE_PARAMS + tuple(p.name for p in NODE_PARAMS)
         if self._params_file_given and not any(name in overrides for name in ours):
             log.warning(f'no entry of the params file applies to node '
@@ -215,13 +178,7 @@ class ControllerParameters:
 
     def coerce(self, parameters):
         """Pre-set callback: integer values for double parameters become doubles."""
-        node = self._node
-        out = []
-        for p in parameters:
-            if node.has_parameter(p.name):
-                p = coerce_to_double(p, node.get_parameter(p.name).type_)
-            out.append(p)
-        return out
+        return coerce_to_declared(self._node, parameters)
 
     def on_set(self, parameters):
         """On-set callback: validate a proposed set as a whole; stage it if valid."""

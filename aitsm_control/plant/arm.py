@@ -34,19 +34,17 @@ from typing import Sequence
 import numpy as np
 
 from . import dynamics as dyn
-from .params import ArmParams, n_substeps
+from .params import ARM_PARAMS, ArmParams, n_substeps
 
 __all__ = ['ArmBatch', 'FlexibleJointArm']
 
 
+# The payload rule is the schema's (also what the simulator node checks a live change with).
+_PAYLOAD = next(spec for spec in ARM_PARAMS if spec.name == 'payload_kg')
+
+
 def _payload_checked(v) -> float:
-    try:
-        f = float(v)
-    except (TypeError, ValueError):
-        f = math.nan
-    if isinstance(v, bool) or not math.isfinite(f) or f < 0.0:
-        raise ValueError(f'payload_kg: bad value {v!r}; valid range: a finite number >= 0')
-    return f
+    return _PAYLOAD.parse(v)
 
 
 class ArmBatch:

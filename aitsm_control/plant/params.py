@@ -12,11 +12,15 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import numbers
 import os
+import warnings
 from typing import Any, Mapping
 
-__all__ = ['ArmParams', 'load_simulator_params', 'IGNORED_KEYS']
+import numpy as np
+
+from ..core.schema import INTEGER, NAMES, PER_JOINT, SCALAR, ParamSpec, unknown_keys_text
+
+__all__ = ['ARM_PARAMS', 'ArmParams', 'IGNORED_KEYS', 'N_JOINTS', 'load_simulator_params']
 
 #: Keys accepted in a parameter mapping but not used by the plant: ROS's own, and the
 #: simulator node's settings, which live in the same params file.
@@ -24,85 +28,8 @@ IGNORED_KEYS = frozenset({'use_sim_time', 'hold_until_first_command', 'command_t
                           'commands_array_topic', 'lockstep', 'lockstep_timeout_s',
                           'lockstep_steps', 'start_subscribers', 'start_topic', 'executor'})
 
-# Validation rules: key -> (kind, rule). kind: 'pair' (2 floats), 'float', 'int', 'names'.
-# rule: one of 'pos' (> 0), 'nonneg' (>= 0), 'any' (finite).
-_RULES: dict[str, tuple[str, str]] = {
-    'joint_names': ('names', ''),
-    'link_lengths': ('pair', 'pos'),
-    'link_com': ('pair', 'nonneg'),
-    'link_masses': ('pair', 'pos'),
-    'link_inertias': ('pair', 'pos'),
-    'motor_inertia': ('pair', 'pos'),
-    'motor_damping': ('pair', 'nonneg'),
-    'cable_stiffness': ('pair', 'pos'),
-    'cable_damping': ('pair', 'nonneg'),
-    'coulomb_friction': ('pair', 'nonneg'),
-    'viscous_friction': ('pair', 'nonneg'),
-    'friction_velocity_scale': ('float', 'pos'),
-    'gravity': ('float', 'nonneg'),
-    'payload_kg': ('float', 'nonneg'),
-    'effort_limit': ('pair', 'pos'),
-    'integration_dt': ('float', 'pos'),
-    'encoder_resolution_deg': ('float', 'nonneg'),
-    'position_noise_std': ('float', 'nonneg'),
-    'actuation_delay_ticks': ('int', 'nonneg'),
-    'disturbance_torque': ('pair', 'any'),
-    'disturbance_amplitude': ('pair', 'any'),
-    'disturbance_frequency_hz': ('pair', 'nonneg'),
-    'initial_positions': ('pair', 'any'),
-    'seed': ('int', 'nonneg'),
-    'rate_hz': ('float', 'pos'),
-}
-
-_RANGE_TEXT = {
-    'pos': 'a finite number > 0',
-    'nonneg': 'a finite number >= 0',
-    'any': 'a finite number',
-}
-
-
-def _is_number(v: Any) -> bool:
-    return isinstance(v, numbers.Real) and not isinstance(v, bool)
-
-
-def _check_scalar(key: str, v: Any, rule: str, where: str = '') -> float:
-    """Return ``float(v)`` or raise ValueError naming key, value and valid range."""
-    if not _is_number(v) or not math.isfinite(float(v)):
-        raise ValueError(f'{key}{where}: bad value {v!r}; valid range: {_RANGE_TEXT[rule]}')
-    f = float(v)
-    if (rule == 'pos' and not f > 0.0) or (rule == 'nonneg' and not f >= 0.0):
-        raise ValueError(f'{key}{where}: bad value {v!r}; valid range: {_RANGE_TEXT[rule]}')
-    return f
-
-
-def _check_pair(key: str, v: Any, rule: str) -> tuple[float, float]:
-    if isinstance(v, (str, bytes)) or not hasattr(v, '__len__') or len(v) != 2:
-        raise ValueError(
-            f'{key}: bad value {v!r}; valid range: a list of 2 values, each '
-            f'{_RANGE_TEXT[rule]}'
-        )
-    return tuple(_check_scalar(key, x, rule, f'[{i}]') for i, x in enumerate(v))
-
-
-def _check_int(key: str, v: Any, rule: str) -> int:
-    ok = _is_number(v) and math.isfinite(float(v)) and float(v).is_integer()
-    if not ok or (rule == 'nonneg' and v < 0):
-        raise ValueError(f'{key}: bad value {v!r}; valid range: an integer >= 0')
-    return int(v)
-
-
-def _check_names(key: str, v: Any) -> tuple[str, str]:
-    if (
-        isinstance(v, (str, bytes))
-        or not hasattr(v, '__len__')
-        or len(v) != 2
-        or not all(isinstance(n, str) and n for n in v)
-        or v[0] == v[1]
-    ):
-        raise ValueError(
-            f'{key}: bad value {v!r}; valid range: a list of 2 distinct non-empty strings'
-        )
-    return (str(v[0]), str(v[1]))
+#: Joints of the arm model (a 2-link arm, eqs. (1)-(3)).
+N_JOINTS = 2
 
 
 @dataclasses.dataclass(frozen=True)
@@ -194,23 +121,17 @@ class ArmParams:
     rate_hz: float = 1000.0
 
     def __post_init__(self) -> None:
-        for key, (kind, rule) in _RULES.items():
-            v = getattr(self, key)
-            if kind == 'pair':
-                v = _check_pair(key, v, rule)
-            elif kind == 'float':
-                v = _check_scalar(key, v, rule)
-            elif kind == 'int':
-                v = _check_int(key, v, rule)
-            else:
-                v = _check_names(key, v)
-            object.__setattr__(self, key, v)
-        for i in range(2):
-            if self.link_com[i] > self.link_lengths[i]:
-                raise ValueError(
-                    f'link_com[{i}]: bad value {self.link_com[i]!r}; valid range: '
-                    f'0 <= link_com[{i}] <= link_lengths[{i}] = {self.link_lengths[i]!r}'
-                )
+        for spec in ARM_PARAMS:
+            v = spec.parse(getattr(self, spec.name), N_JOINTS)
+            if isinstance(v, np.ndarray):
+                v = tuple(v.tolist())
+            object.__setattr__(self, spec.name, v)
+        if any(c > length for c, length in zip(self.link_com, self.link_lengths, strict=True)):
+            raise ValueError(
+                f"parameter 'link_com' = {list(self.link_com)!r} is out of range: must satisfy "
+                f'link_com <= link_lengths per joint (link_lengths = '
+                f'{list(self.link_lengths)!r}) [m]'
+            )
         n_substeps(self.integration_dt, 1.0 / self.rate_hz)
 
     # ------------------------------------------------------------------ constructors
@@ -260,6 +181,74 @@ class ArmParams:
         return 1.0 / self.rate_hz
 
 
+def _arm(name: str, kind: str, unit: str, description: str, paper: Any = None,
+         note: str = 'assumed', **rule: Any) -> ParamSpec:
+    """A spec of one ArmParams field; its default is the field's."""
+    default = ArmParams.__dataclass_fields__[name].default
+    if isinstance(default, tuple):
+        default = list(default)
+    return ParamSpec(name, kind, unit, description, paper=paper,
+                     note='' if paper is not None else note, default=default,
+                     read_only=name != 'payload_kg', **rule)
+
+
+_POS = {'lower': 0.0, 'lower_open': True}
+_NONNEG = {'lower': 0.0}
+
+#: The schema of the arm model, in the order of ``config/simulator.yaml``: unit, source
+#: (``paper`` value, else ``note`` 'assumed': a stand-in for a value the paper does not give)
+#: and range of every field of :class:`ArmParams`.
+ARM_PARAMS = (
+    _arm('joint_names', NAMES, '-', 'Names of the two joints in JointState messages.'),
+    _arm('link_lengths', PER_JOINT, 'm', 'Link lengths l1, l2 (joint to next joint / joint 2 '
+         'to tip).', **_POS),
+    _arm('link_com', PER_JOINT, 'm', 'Distance from each joint to its link centre of mass '
+         '(mid-link).', **_NONNEG, rule='<= link_lengths'),
+    _arm('link_masses', PER_JOINT, 'kg', 'Link masses.', paper=[2.5, 1.2], **_POS),
+    _arm('link_inertias', PER_JOINT, 'kg*m^2', 'Link inertias about their centres of mass '
+         '(m*l^2/12).', **_POS),
+    _arm('motor_inertia', PER_JOINT, 'kg*m^2', 'Reflected motor inertia I of eq. (1), joint '
+         'coordinates (rotor x 33^2).', **_POS),
+    _arm('motor_damping', PER_JOINT, 'N*m*s/rad', 'Motor viscous damping d_m of eq. (1).',
+         **_NONNEG),
+    _arm('cable_stiffness', PER_JOINT, 'N*m/rad', 'Cable (joint) stiffness k_p of eq. (3).',
+         **_POS),
+    _arm('cable_damping', PER_JOINT, 'N*m*s/rad', 'Cable (joint) damping k_d of eq. (3).',
+         **_NONNEG),
+    _arm('coulomb_friction', PER_JOINT, 'N*m', 'Link Coulomb friction f_c, smoothed as '
+         'f_c*tanh(dq/v_s).', **_NONNEG),
+    _arm('viscous_friction', PER_JOINT, 'N*m*s/rad', 'Link viscous friction f_v.', **_NONNEG),
+    _arm('friction_velocity_scale', SCALAR, 'rad/s', 'tanh smoothing velocity v_s of the '
+         'Coulomb friction.', **_POS),
+    _arm('gravity', SCALAR, 'm/s^2', 'Gravitational acceleration along -y (the arm moves in a '
+         'vertical plane).', **_NONNEG),
+    _arm('payload_kg', SCALAR, 'kg', 'Point payload at the tip of link 2; live: takes effect '
+         'at the next tick.', note="the paper's scenario two carries 0.5 kg", **_NONNEG),
+    _arm('effort_limit', PER_JOINT, 'N*m', 'Clamp of the applied motor torque, joint side '
+         '(1.27 N*m x 33, less losses).', **_POS),
+    _arm('integration_dt', SCALAR, 's', 'RK4 integration step.', **_POS,
+         rule='divides 1/rate_hz'),
+    _arm('encoder_resolution_deg', SCALAR, 'deg', 'Encoder quantization on the joint side '
+         '(2000 P/R through the reductions); 0 = off.', paper=0.045, **_NONNEG),
+    _arm('position_noise_std', SCALAR, 'rad', 'Std of Gaussian position noise added before '
+         'quantization; 0 = off.', **_NONNEG),
+    _arm('actuation_delay_ticks', INTEGER, 'ticks', 'Command-to-application delay; 1 = a '
+         'servo drive one-sample delay.', **_NONNEG),
+    _arm('disturbance_torque', PER_JOINT, 'N*m', 'Constant disturbance torque tau_d of eq. '
+         '(2), subtracted on the link side.'),
+    _arm('disturbance_amplitude', PER_JOINT, 'N*m', 'Amplitude of the sinusoidal part of '
+         'tau_d.'),
+    _arm('disturbance_frequency_hz', PER_JOINT, 'Hz', 'Frequency of the sinusoidal part of '
+         'tau_d (its time starts when the arm is released).', **_NONNEG),
+    _arm('initial_positions', PER_JOINT, 'rad', 'Initial link angles q0, the static '
+         'equilibrium the arm starts in ((5, -5) deg, the paper non-zero initial position).',
+         paper=[0.0872665, -0.0872665]),
+    _arm('seed', INTEGER, '-', 'Seed of the measurement-noise generator.', **_NONNEG),
+    _arm('rate_hz', SCALAR, 'Hz', 'Simulation and joint_states rate: one plant tick and one '
+         'sample per period, kept with the clock (1 ms sampling).', paper=1000.0, **_POS),
+)
+
+
 def n_substeps(integration_dt: float, dt: float) -> int:
     """Number of RK4 substeps per control period; ValueError if it does not divide.
 
@@ -270,12 +259,12 @@ def n_substeps(integration_dt: float, dt: float) -> int:
         Control period.
     """
     if not (math.isfinite(dt) and dt > 0.0):
-        raise ValueError(f'dt: bad value {dt!r}; valid range: a finite number > 0')
+        raise ValueError(f'control period dt = {dt!r}: must be a finite number > 0 [s]')
     n = round(dt / integration_dt)
     if n < 1 or abs(n * integration_dt - dt) > 1e-9 * dt:
         raise ValueError(
-            f'integration_dt: bad value {integration_dt!r}; valid range: > 0 and dividing '
-            f'the control period {dt!r} s into a whole number of substeps'
+            f"parameter 'integration_dt' = {integration_dt!r} is out of range: must be > 0 "
+            f'and dividing the control period {dt!r} s into a whole number of substeps [s]'
         )
     return int(n)
 
@@ -284,7 +273,8 @@ def load_simulator_params(path: str | os.PathLike) -> ArmParams:
     """Read a ROS 2 params file (``simulator: ros__parameters: ...``) into `ArmParams`.
 
     The entries for ``simulator``, ``/simulator``, ``/**/simulator`` and ``/**`` apply, as in
-    ROS; the simulator node's own settings (:data:`IGNORED_KEYS`) are skipped.
+    ROS; the simulator node's own settings (:data:`IGNORED_KEYS`) are skipped, and any
+    other key is ignored with a warning (``UserWarning``) that names it.
 
     Parameters
     ----------
@@ -301,7 +291,13 @@ def load_simulator_params(path: str | os.PathLike) -> ArmParams:
     from ..core.params_file import load_params_file
 
     params = load_params_file(path, 'simulator')
+    known = [spec.name for spec in ARM_PARAMS]
+    unknown = [k for k in params if k not in known and k not in IGNORED_KEYS]
+    if unknown:
+        # A key the arm does not have is ignored with a warning, as the simulator node does.
+        warnings.warn(f'{path}: ' + unknown_keys_text(unknown, known + sorted(IGNORED_KEYS),
+                                                       'the simulated arm'), stacklevel=2)
     try:
-        return ArmParams.from_mapping(params)
+        return ArmParams.from_mapping({k: v for k, v in params.items() if k not in unknown})
     except ValueError as exc:
         raise ValueError(f'{path}: {exc}') from exc

@@ -1,155 +1,142 @@
-"""ROS 2 parameters of the controller node, built from the core's spec table.
+"""ROS 2 parameters of the nodes, built from the package's schema.
 
-The core's :data:`aitsm_control.core.SPECS` says for every gain its unit, the paper's value
-and its valid range. This module turns that into ``rcl_interfaces/ParameterDescriptor`` s (what
-``ros2 param describe`` shows), adds the node's own parameters (:data:`NODE_PARAMS`),
-converts between rclpy parameter values and the plain mapping the core validates, and
-renders the parameter table of ``docs/controller.md`` (:func:`parameter_table_markdown`).
+Every parameter of every node is a :class:`~aitsm_control.core.schema.ParamSpec` (type, unit,
+default, range, read-only). This module is where a spec meets rclpy:
 
-Which parameters are read-only: ``controller_type``, ``rate_hz``, ``command_format``,
-``joint_names`` and ``eta`` fix the law's structure (its history buffers, its topics); every
-other gain and the reference parameters are live-tunable.
+- :func:`descriptor`: the ``rcl_interfaces/ParameterDescriptor`` (what ``ros2 param
+  describe`` shows) of a spec;
+- :func:`declare_parameters`: declares a schema on a node and returns the values, with the
+  one conversion rclpy lacks (:func:`coerce_to_double`: an integer given for a double) and
+  declaration errors worded as the schema words them;
+- :func:`coerce_to_declared`: the same conversion as a pre-set parameter callback;
+- :func:`unknown_overrides` / :func:`warn_unknown`: keys of a params file (or ``-p``) that are
+  not parameters of the node: warned about, naming them and the known ones, and ignored;
+- the controller's own parameters (:data:`NODE_PARAMS`), its built-in reference
+  (:func:`make_reference`) and the parameter tables of ``docs/controller.md`` and
+  ``docs/safety.md`` (:func:`parameter_table_markdown`, :func:`safety_table_markdown`).
+
+Which controller parameters are read-only: ``controller_type``, ``rate_hz``,
+``command_format``, ``trigger``, ``joint_names`` and ``eta`` fix the law's structure (its
+history buffers, its topics); every other gain and the reference parameters are live-tunable.
 """
 
 import math
-from dataclasses import dataclass
 
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rclpy.exceptions import (
+    InvalidParameterTypeException,
+    InvalidParameterValueException,
+    ParameterException,
+)
 from rclpy.parameter import Parameter
 
 from aitsm_control.core import SPECS, SinusoidReference
+from aitsm_control.core.gains import STRUCTURAL_GAINS
+from aitsm_control.core.schema import (
+    BOOL,
+    INTEGER,
+    NAMES,
+    PER_JOINT,
+    SCALAR,
+    STRING,
+    STRINGS,
+    ParamSpec,
+    by_name,
+    format_value,
+    markdown_table,
+    unknown_keys_text,
+)
 
-#: Gains that fix the size of the law's state; rclpy refuses to change them at run time.
-STRUCTURAL_GAINS = ('joint_names', 'eta')
+__all__ = [
+    'COMMAND_FORMATS', 'CONTROLLER_TYPES', 'NODE_PARAMS', 'NODE_PARAM_BY_NAME',
+    'REFERENCE_PARAMS', 'STRUCTURAL_GAINS', 'TRIGGERS', 'check_node_value', 'coerce_to_declared',
+    'coerce_to_double', 'declare_parameters', 'descriptor', 'gain_default', 'gain_descriptor',
+    'make_reference', 'parameter_mapping', 'parameter_table_markdown',
+    'python_value', 'ros_type', 'safety_table_markdown',
+    'unknown_overrides', 'warn_unknown',
+]
 
 CONTROLLER_TYPES = tuple(SPECS)
 COMMAND_FORMATS = ('joint_state', 'float64_multi_array')
 TRIGGERS = ('timer', 'state')
 
-
-@dataclass(frozen=True)
-class NodeParam:
-    """A parameter of the node that is not a gain of the law.
-
-    ``kind`` is ``'string'``, ``'scalar'`` or ``'per_joint'``; ``default`` is the value, or for
-    ``'per_joint'`` the value of every joint.
-    """
-
-    name: str
-    kind: str
-    unit: str
-    description: str
-    default: object
-    read_only: bool
-    constraints: str
-
-    def default_value(self, n_joints):
-        """The default, a list of ``n_joints`` values for a per-joint parameter."""
-        if self.kind == 'per_joint':
-            return [float(self.default)] * n_joints
-        return self.default
-
-
+#: The controller's parameters that are not gains of the law.
 NODE_PARAMS = (
-    NodeParam('controller_type', 'string', '-', 'Control law: aitsm = the proposed TDE-AITSM '
-              "law, itsm = the paper's Controller 2 (ITSM of [52] with TDE).", 'aitsm', True,
-              'one of: ' + ', '.join(CONTROLLER_TYPES)),
-    NodeParam('rate_hz', 'scalar', 'Hz', 'Control rate; the law runs with the nominal period '
-              '1/rate_hz (paper: 1 ms sampling).', 1000.0, True,
-              '> 0; eta must be a whole multiple of 1/rate_hz'),
-    NodeParam('command_format', 'string', '-', 'Command message: joint_state = '
+    ParamSpec('controller_type', STRING, '-', 'Control law: aitsm = the proposed TDE-AITSM '
+              "law, itsm = the paper's Controller 2 (ITSM of [52] with TDE).",
+              default='aitsm', read_only=True, choices=CONTROLLER_TYPES),
+    ParamSpec('rate_hz', SCALAR, 'Hz', 'Control rate; the law runs with the nominal period '
+              '1/rate_hz (paper: 1 ms sampling).', lower=0.0, lower_open=True, default=1000.0,
+              read_only=True, rule='eta must be a whole multiple of 1/rate_hz'),
+    ParamSpec('command_format', STRING, '-', 'Command message: joint_state = '
               'sensor_msgs/JointState on joint_commands (effort field); float64_multi_array = '
               'std_msgs/Float64MultiArray on ~/commands (ros2_control effort_controllers).',
-              'joint_state', True, 'one of: ' + ', '.join(COMMAND_FORMATS)),
-    NodeParam('trigger', 'string', '-', 'What steps the law: timer = a timer at rate_hz '
+              default='joint_state', read_only=True, choices=COMMAND_FORMATS),
+    ParamSpec('trigger', STRING, '-', 'What steps the law: timer = a timer at rate_hz '
               'with the latest JointState; state = once per received valid JointState, '
               'reference time from its stamp (lockstep simulation: one command per step).',
-              'timer', True, 'one of: ' + ', '.join(TRIGGERS)),
-    NodeParam('reference_amplitude', 'per_joint', 'rad', 'Amplitude A of the built-in '
+              default='timer', read_only=True, choices=TRIGGERS),
+    ParamSpec('reference_amplitude', PER_JOINT, 'rad', 'Amplitude A of the built-in '
               'reference qd = offset + A sin(2 pi t / period) (paper Section IV-B; 30 deg '
-              'assumed).', math.radians(30.0), False, 'one finite value per joint'),
-    NodeParam('reference_period', 'per_joint', 's', 'Period T of the built-in reference '
-              '(paper: 40, 30, 20 s).', 40.0, False, 'one value > 0 per joint'),
-    NodeParam('reference_offset', 'per_joint', 'rad', 'Offset of the built-in reference.', 0.0,
-              False, 'one finite value per joint'),
+              'assumed).', default=math.radians(30.0)),
+    ParamSpec('reference_period', PER_JOINT, 's', 'Period T of the built-in reference '
+              '(paper: 40, 30, 20 s).', lower=0.0, lower_open=True, default=40.0),
+    ParamSpec('reference_offset', PER_JOINT, 'rad', 'Offset of the built-in reference.',
+              default=0.0),
 )
-NODE_PARAM_BY_NAME = {p.name: p for p in NODE_PARAMS}
+NODE_PARAM_BY_NAME = by_name(NODE_PARAMS)
 REFERENCE_PARAMS = ('reference_amplitude', 'reference_period', 'reference_offset')
 
-
-def _fmt(value):
-    if isinstance(value, (list, tuple)):
-        return '[' + ', '.join(_fmt(v) for v in value) + ']'
-    if isinstance(value, float):
-        return f'{value:g}'
-    return str(value)
-
-
-def _default_text(spec):
-    """'paper: 0.8', or 'default 40 (not in the paper: ...)' for a value the paper lacks."""
-    if spec.note:
-        return f'default {_fmt(spec.default)} ({spec.note})'
-    return f'paper: {_fmt(spec.paper)}'
+_ROS_TYPES = {
+    SCALAR: Parameter.Type.DOUBLE,
+    PER_JOINT: Parameter.Type.DOUBLE_ARRAY,
+    NAMES: Parameter.Type.STRING_ARRAY,
+    INTEGER: Parameter.Type.INTEGER,
+    BOOL: Parameter.Type.BOOL,
+    STRING: Parameter.Type.STRING,
+    STRINGS: Parameter.Type.STRING_ARRAY,
+}
 
 
-def _constraints(spec, n_joints):
-    rng = spec.range_text()
-    if spec.kind == 'names':
-        return f'{rng}; read-only'
-    text = f'{n_joints} values (one per joint), each in {rng}' if spec.kind == 'per_joint' \
-        else f'in {rng}'
-    if spec.name in STRUCTURAL_GAINS:
-        text += '; read-only'
-    return text
+_TYPE_NAMES = {
+    Parameter.Type.DOUBLE: 'double', Parameter.Type.DOUBLE_ARRAY: 'double array',
+    Parameter.Type.STRING_ARRAY: 'string array', Parameter.Type.INTEGER: 'integer',
+    Parameter.Type.BOOL: 'bool', Parameter.Type.STRING: 'string',
+}
 
 
-def gain_descriptor(spec, n_joints):
-    """``ParameterDescriptor`` of one gain of the core's spec table.
+def ros_type(spec):
+    """The rclpy ``Parameter.Type`` of a spec's kind (a per-joint list is a double array)."""
+    return _ROS_TYPES[spec.kind]
+
+
+def descriptor(spec, n_joints=None):
+    """``ParameterDescriptor`` of one spec.
 
     Parameters
     ----------
-    spec : aitsm_control.core.ParamSpec
-    n_joints : int
+    spec : aitsm_control.core.schema.ParamSpec
+    n_joints : int, optional
+        Number of joints, for the wording of a per-joint parameter's constraints.
 
     Returns
     -------
     rcl_interfaces.msg.ParameterDescriptor
-        ``description`` with the unit and the paper's value, ``additional_constraints`` with
-        the valid range, ``read_only`` for :data:`STRUCTURAL_GAINS`, and a
-        ``floating_point_range`` for a scalar with both bounds (its end points are checked
-        by rclpy as closed; the core refuses an open end point with its own message).
+        ``description`` with the paper's value or the default and the unit,
+        ``additional_constraints`` with the valid values, ``read_only``, and a
+        ``floating_point_range`` for a double with both bounds (rclpy checks its end points
+        as closed; :meth:`ParamSpec.parse` refuses an open end point with its own message).
     """
     d = ParameterDescriptor()
-    d.description = f'{spec.description} [{spec.unit}]; {_default_text(spec)}'
-    d.additional_constraints = _constraints(spec, n_joints)
-    d.read_only = spec.name in STRUCTURAL_GAINS
-    if spec.kind == 'scalar' and spec.lower is not None and spec.upper is not None:
+    d.name = spec.name
+    d.type = ros_type(spec).value
+    d.description = spec.describe()
+    d.additional_constraints = spec.constraints(n_joints)
+    d.read_only = spec.read_only
+    if spec.kind == SCALAR and spec.lower is not None and spec.upper is not None:
         d.floating_point_range = [FloatingPointRange(
             from_value=float(spec.lower), to_value=float(spec.upper), step=0.0)]
     return d
-
-
-def node_descriptor(param):
-    """``ParameterDescriptor`` of one of :data:`NODE_PARAMS`."""
-    d = ParameterDescriptor()
-    d.description = f'{param.description} [{param.unit}]; default {_fmt(param.default)}'
-    if param.kind == 'per_joint':
-        d.description += ' per joint'
-    d.additional_constraints = param.constraints + ('; read-only' if param.read_only else '')
-    d.read_only = param.read_only
-    return d
-
-
-def gain_default(spec):
-    """The default of a gain: the paper's value unless the spec's note says otherwise.
-
-    Lists for per-joint gains and names.
-    """
-    if spec.kind == 'names':
-        return [str(n) for n in spec.default]
-    if spec.kind == 'per_joint':
-        return [float(v) for v in spec.default]
-    return float(spec.default)
 
 
 def python_value(value):
@@ -160,7 +147,7 @@ def python_value(value):
 
 
 def parameter_mapping(parameters):
-    """``{name: plain value}`` of rclpy ``Parameter`` s (what the core validates)."""
+    """``{name: plain value}`` of rclpy ``Parameter`` s (what the schema validates)."""
     return {p.name: python_value(p.value) for p in parameters}
 
 
@@ -194,6 +181,112 @@ def coerce_to_double(parameter, expected_type):
     return Parameter(parameter.name, conv[0], conv[1](parameter.value))
 
 
+def _overrides(node):
+    # rclpy keeps the --ros-args / params-file values in this dict and takes them at
+    # declaration; there is no public way to convert one before it is taken.
+    overrides = getattr(node, '_parameter_overrides', None)
+    return overrides if isinstance(overrides, dict) else {}
+
+
+def declare_parameters(node, specs, n_joints=None):
+    """Declare every spec of a schema on ``node`` and return the values it starts with.
+
+    An override (params file, ``-p``) that is an integer for a double parameter is
+    converted first (:func:`coerce_to_double`). The values are not validated beyond their
+    ROS type: the caller parses them with the schema, as a whole.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+    specs : iterable of ParamSpec
+    n_joints : int, optional
+        Number of joints, for the defaults and the descriptors of per-joint parameters.
+
+    Returns
+    -------
+    dict
+        ``{name: plain value}`` (lists for arrays; ``[]`` for a list of strings not given).
+
+    Raises
+    ------
+    ValueError
+        A value of the wrong ROS type, or outside a descriptor's range; the message names the
+        parameter, as :meth:`ParamSpec.parse` does.
+    """
+    overrides = _overrides(node)
+    values = {}
+    for spec in specs:
+        name, expected = spec.name, ros_type(spec)
+        if name in overrides:
+            overrides[name] = coerce_to_double(overrides[name], expected)
+        default = spec.default_value(n_joints)
+        if spec.kind == STRINGS and not default:
+            default = expected  # an empty list has no type: declare by type, unset
+        try:
+            value = node.declare_parameter(name, default, descriptor(spec, n_joints)).value
+        except InvalidParameterTypeException as exc:
+            raise ValueError(f'parameter {name!r}: {exc} (a {_TYPE_NAMES[expected]}: '
+                             f'{spec.expected_text(n_joints)} [{spec.unit}])') from None
+        except InvalidParameterValueException:
+            # Outside the descriptor's floating_point_range: say it the schema's way.
+            given = python_value(overrides[name].value) if name in overrides else None
+            try:
+                spec.parse(given, n_joints)
+            except ValueError as exc:
+                raise ValueError(str(exc)) from None
+            raise ValueError(f'parameter {name!r} = {format_value(given)} is out of range: '
+                             f'must be {spec.constraints(n_joints)}') from None
+        except ParameterException as exc:
+            raise ValueError(f'parameter {name!r}: {exc}') from None
+        values[name] = [] if value is None and spec.kind == STRINGS else python_value(value)
+    return values
+
+
+def coerce_to_declared(node, parameters):
+    """Pre-set parameter callback: integer values for double parameters become doubles.
+
+    ``ros2 param set /simulator payload_kg 1`` sends an integer; it means 1.0 kg.
+    """
+    out = []
+    for p in parameters:
+        if node.has_parameter(p.name):
+            p = coerce_to_double(p, Parameter.Type(node.describe_parameter(p.name).type))
+        out.append(p)
+    return out
+
+
+def unknown_overrides(node):
+    """Names given to ``node`` (params file, ``-p``) that it has not declared, sorted."""
+    return sorted(k for k in _overrides(node) if not node.has_parameter(k))
+
+
+def warn_unknown(node, owner=None):
+    """Log a warning naming the overrides ``node`` does not have (and the ones it has).
+
+    Call after everything is declared (rclpy declares ``qos_overrides.*`` with the
+    publishers and subscriptions). Returns the unknown names.
+    """
+    unknown = unknown_overrides(node)
+    if unknown:
+        known = sorted(k for k in node.list_parameters([], 0).names
+                       if not k.startswith('qos_overrides.'))
+        node.get_logger().warning(unknown_keys_text(
+            unknown, known, owner or f'node {node.get_fully_qualified_name()}'))
+    return unknown
+
+
+# ---------------------------------------------------------------------- the controller's
+def gain_descriptor(spec, n_joints):
+    """``ParameterDescriptor`` of one gain of the core's spec table (see :func:`descriptor`)."""
+    return descriptor(spec, n_joints)
+
+
+def gain_default(spec):
+    """The default of a gain (:meth:`ParamSpec.default_value`): lists for per-joint gains and
+    names, a float for a scalar."""
+    return spec.default_value()
+
+
 def make_reference(values, n_joints):
     """The built-in sinusoid from the ``reference_*`` parameters.
 
@@ -212,43 +305,15 @@ def make_reference(values, n_joints):
     ValueError
         Naming the parameter, its value and the rule.
     """
-    arrays = {}
-    for name in REFERENCE_PARAMS:
-        value = values[name]
-        unit = NODE_PARAM_BY_NAME[name].unit
-        if (isinstance(value, (str, bytes)) or not hasattr(value, '__len__')
-                or any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in value)):
-            raise ValueError(f'parameter {name!r} = {value!r}: expected a list of {n_joints} '
-                             f'numbers [{unit}]')
-        if len(value) != n_joints:
-            raise ValueError(f'parameter {name!r} = {list(value)!r} has {len(value)} values, '
-                             f'expected {n_joints} (one per joint)')
-        if not all(math.isfinite(v) for v in value):
-            raise ValueError(f'parameter {name!r} = {list(value)!r} is out of range: each '
-                             f'value must be finite [{unit}]')
-        arrays[name] = [float(v) for v in value]
-    if any(v <= 0.0 for v in arrays['reference_period']):
-        raise ValueError(f"parameter 'reference_period' = {arrays['reference_period']!r} is "
-                         'out of range: each value must be > 0 [s]')
-    return SinusoidReference(arrays['reference_amplitude'], arrays['reference_period'],
-                             arrays['reference_offset'])
+    amplitude, period, offset = (NODE_PARAM_BY_NAME[name].parse(values[name], n_joints)
+                                 for name in REFERENCE_PARAMS)
+    return SinusoidReference(amplitude.tolist(), period.tolist(), offset.tolist())
 
 
 def check_node_value(name, value):
-    """Validate a read-only node parameter at start-up; raises ``ValueError`` naming it."""
-    if name == 'controller_type' and value not in CONTROLLER_TYPES:
-        raise ValueError(f'parameter {name!r} = {value!r}: expected one of '
-                         f'{", ".join(CONTROLLER_TYPES)}')
-    if name == 'command_format' and value not in COMMAND_FORMATS:
-        raise ValueError(f'parameter {name!r} = {value!r}: expected one of '
-                         f'{", ".join(COMMAND_FORMATS)}')
-    if name == 'trigger' and value not in TRIGGERS:
-        raise ValueError(f'parameter {name!r} = {value!r}: expected one of '
-                         f'{", ".join(TRIGGERS)}')
-    if name == 'rate_hz' and not (isinstance(value, float) and math.isfinite(value)
-                                  and value > 0.0):
-        raise ValueError(f'parameter {name!r} = {value!r} is out of range: must be > 0 [Hz]')
-    return value
+    """Validate one of :data:`NODE_PARAMS` at start-up; returns it, or raises ``ValueError``
+    naming it."""
+    return NODE_PARAM_BY_NAME[name].parse(value)
 
 
 def parameter_table_markdown(kind):
@@ -264,43 +329,11 @@ def parameter_table_markdown(kind):
         A Markdown table: name, unit, paper value or default, valid range, live or
         read-only, meaning.
     """
-    rows = ['| parameter | unit | paper / default | valid range | live | meaning |',
-            '| --- | --- | --- | --- | --- | --- |']
-
-    def cell(text):
-        return str(text).replace('|', '\\|')
-
-    for p in NODE_PARAMS:
-        default = _fmt(p.default) + (' per joint' if p.kind == 'per_joint' else '')
-        rows.append(f'| `{p.name}` | {cell(p.unit)} | {cell(default)} | {cell(p.constraints)} '
-                    f'| {"read-only" if p.read_only else "yes"} | {cell(p.description)} |')
-    for s in SPECS[kind]:
-        default = f'{_fmt(s.default)} ({s.note})' if s.note else _fmt(s.paper)
-        rng = s.range_text() + (' per joint' if s.kind == 'per_joint' else '')
-        live = 'read-only' if s.name in STRUCTURAL_GAINS else 'yes'
-        rows.append(f'| `{s.name}` | {cell(s.unit)} | {cell(default)} | {cell(rng)} | {live} '
-                    f'| {cell(s.description)} |')
-    return '\n'.join(rows) + '\n'
-
-
-def safety_descriptor(param):
-    """``ParameterDescriptor`` of one of :data:`aitsm_control.control.safety.SAFETY_PARAMS`
-    (live)."""
-    d = ParameterDescriptor()
-    default = _fmt(param.default) + (' per joint' if param.kind == 'per_joint' else '')
-    d.description = f'{param.description} [{param.unit}]; default {default}'
-    d.additional_constraints = param.constraints
-    return d
+    return markdown_table(NODE_PARAMS + tuple(SPECS[kind]))
 
 
 def safety_table_markdown():
     """The table of the controller's safety parameters in ``docs/safety.md``."""
     from aitsm_control.control.safety import SAFETY_PARAMS
 
-    rows = ['| parameter | unit | default | valid range | live | meaning |',
-            '| --- | --- | --- | --- | --- | --- |']
-    for p in SAFETY_PARAMS:
-        default = _fmt(p.default) + (' per joint' if p.kind == 'per_joint' else '')
-        rows.append(f'| `{p.name}` | {p.unit} | {default} | {p.constraints} | yes | '
-                    f'{p.description} |')
-    return '\n'.join(rows) + '\n'
+    return markdown_table(SAFETY_PARAMS)

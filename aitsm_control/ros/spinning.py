@@ -8,8 +8,8 @@ Both nodes take a read-only parameter ``executor`` (:data:`EXECUTORS`):
   most of a node's CPU and much of its timer jitter (``docs/performance.md``, "Executor").
 - ``single``: ``rclpy.executors.SingleThreadedExecutor``, rclpy's default.
 
-The recorder does not use this module: it defaults to ``single`` and arms a lost-message
-callback there (``docs/recording.md``).
+The recorder takes the same parameter with the default ``single``, where it arms a
+lost-message callback (``docs/recording.md``).
 
 Both executors run every callback on the thread that spins, one at a time, so the nodes
 need no locks. What is here:
@@ -19,8 +19,11 @@ need no locks. What is here:
   handler would never run (Ctrl-C would hang);
 - :func:`spin_with_deadlines`: the controller's ``timer: loop``, the tick called at
   absolute deadlines from that same thread, between callbacks;
-- :class:`StopRequest`: SIGINT / SIGTERM as a flag :func:`spin` checks (the controller,
-  which publishes a zero command after the loop; the simulator keeps rclpy's handler);
+- :class:`StopRequest`: SIGINT / SIGTERM as a flag the spin loop checks (the controller,
+  which publishes a zero command after the loop, and the recorder, which writes what it was
+  delivered; the simulator keeps rclpy's handler);
+- :func:`make_executor` and :func:`executor_param`: the executor of the ``executor``
+  parameter, and that parameter's spec;
 - :class:`BackgroundNode`: a node spun on a thread of its own, for probes beside the nodes;
 - :func:`set_timer_slack_from_env`: the Linux timer slack from ``$AITSM_TIMER_SLACK_NS``.
 
@@ -45,14 +48,33 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
-#: Values of the ``executor`` parameter; the first is the default.
+from aitsm_control.core.schema import STRING, ParamSpec
+
+#: Values of the ``executor`` parameter. The controller and the simulator default to the
+#: first; the recorder to ``single`` (see :func:`executor_param`).
 EXECUTORS = ('events', 'single')
 DEFAULT_EXECUTOR = EXECUTORS[0]
 #: Longest wait in one ``spin_once`` [s]: bounds how long a stop request waits.
 SPIN_TIMEOUT_S = 0.1
 
-__all__ = ['DEFAULT_EXECUTOR', 'EXECUTORS', 'BackgroundNode', 'StopRequest', 'make_executor',
-           'set_timer_slack', 'set_timer_slack_from_env', 'spin', 'spin_with_deadlines']
+__all__ = ['DEFAULT_EXECUTOR', 'EXECUTORS', 'BackgroundNode', 'StopRequest', 'executor_param',
+           'make_executor', 'set_timer_slack', 'set_timer_slack_from_env', 'spin',
+           'spin_with_deadlines']
+
+
+def executor_param(default=DEFAULT_EXECUTOR, note=''):
+    """The spec of a node's read-only ``executor`` parameter (one of :data:`EXECUTORS`).
+
+    Parameters
+    ----------
+    default : str
+    note : str, optional
+        Why this node's default is what it is, appended to the description.
+    """
+    return ParamSpec('executor', STRING, '-', 'Executor main() spins the node with: events = '
+                     'rclpy.experimental.EventsExecutor (C++ dispatch: lower jitter and CPU), '
+                     'single = rclpy SingleThreadedExecutor' + (f'; {note}' if note else '')
+                     + '.', default=default, read_only=True, choices=EXECUTORS)
 
 
 def make_executor(kind, context=None):
@@ -119,22 +141,32 @@ class StopRequest:
     """Turns SIGINT and SIGTERM into a flag that :func:`spin` checks.
 
     The first signal only sets the flag: no exception is raised inside a callback (half
-    a tick), and the loop ends within :data:`SPIN_TIMEOUT_S`. A second one raises
-    ``KeyboardInterrupt``, for a node stuck outside the loop. Install it after
+    a tick, or a message already taken from the middleware), and the loop ends within
+    :data:`SPIN_TIMEOUT_S`. A second one raises ``KeyboardInterrupt``, for a node stuck
+    outside the loop, unless ``repeat_raises`` is false (the recorder: a second Ctrl-C must
+    not cut short the writing of what was delivered). Use it with
     ``rclpy.init(..., signal_handler_options=SignalHandlerOptions.NO)`` so that rclpy
     does not shut the context down first.
+
+    Parameters
+    ----------
+    signals : tuple of int
+    repeat_raises : bool
     """
 
-    def __init__(self, signals=(signal.SIGINT, signal.SIGTERM)):
+    def __init__(self, signals=(signal.SIGINT, signal.SIGTERM), repeat_raises=True):
         self.requested = False
         self.signum = None
+        self.repeat_raises = repeat_raises
         for signum in signals:
             signal.signal(signum, self._handle)
 
     def _handle(self, signum, frame):
         del frame
         if self.requested:
-            raise KeyboardInterrupt
+            if self.repeat_raises:
+                raise KeyboardInterrupt
+            return
         self.requested = True
         self.signum = signum
 
