@@ -292,12 +292,10 @@ class SearchSpace:
             values = list(value) if isinstance(value, (list, tuple)) else [value] * self.n_joints
         else:
             values = value
-        from ..core.gains import _parse_number, _parse_per_joint
-
         try:
             if spec.kind == PER_JOINT:
-                return _parse_per_joint(spec, values, self.n_joints).tolist()
-            return _parse_number(spec, values)
+                return spec.parse(values, self.n_joints).tolist()
+            return spec.parse(values)
         except ValueError as exc:
             raise SpaceError(f'--fix {name}: {exc}') from None
 
