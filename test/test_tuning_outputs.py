@@ -94,7 +94,7 @@ def test_the_params_file_holds_every_parameter_and_reads_back(tmp_path):
     assert text.startswith('# line one\n# line two\n')
     back = load_controller_params(path, 'itsm')
     assert list(back) == list(base)  # every parameter, in the base file's order
-    assert back['k3'] == [0.123456789, 0.7] and back['gamma1'] == 0.6123456789
+    assert back['k3'] == gains['k3'] and back['gamma1'] == gains['gamma1']  # every bit
     assert {k: v for k, v in back.items() if k not in gains} == \
         {k: v for k, v in base.items() if k not in gains}
     make_gains('itsm', back, 1e-3)

@@ -135,8 +135,8 @@ def test_the_paper_point_round_trips(kind):
     values = space.encode({})
     assert set(values) == {d.param_name for d in space.dimensions}
     gains = space.gains_from(values)
-    for name, value in gains.items():
-        np.testing.assert_allclose(value, base[name], rtol=1e-12, atol=1e-15)
+    for name, value in gains.items():  # to the last bit: the loop is sensitive to it
+        assert value == base[name], name
 
 
 def test_fixed_and_narrowed_gains():

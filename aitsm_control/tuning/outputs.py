@@ -31,8 +31,6 @@ from .evaluation import PENALTY
 #: ``--pick`` rules: ``reference`` (default), ``cells``, ``tracking``, ``smoothness``,
 #: ``chattering=X`` (most accurate with chattering <= X N m), ``trial=N``.
 PICK_RULES = ('reference', 'cells', 'tracking', 'smoothness', 'chattering=X', 'trial=N')
-#: Significant digits of the gains written to a params file.
-PARAMS_DIGITS = 10
 #: Labels of the four gain sets of the comparison, in table order.
 GAIN_SETS = (('aitsm', 'tuned'), ('itsm', 'paper'), ('itsm', 'tuned'), ('aitsm', 'paper'))
 _COLORS = {'aitsm': 'tab:blue', 'itsm': 'tab:red'}
@@ -181,19 +179,16 @@ def pick_point(trials, rule, reference_smoothness=None, reference_runs=None):
 # ----------------------------------------------------------------------------- params file
 
 
-def _round(value):
-    if isinstance(value, (list, tuple, np.ndarray)):
-        return [_round(v) for v in value]
-    if isinstance(value, float):
-        return float(f'{value:.{PARAMS_DIGITS}g}')
-    return value
-
-
 def tuned_params(base, gains):
-    """The full ``ros__parameters`` of a tuned file: the base file with the tuned gains
-    (rounded to :data:`PARAMS_DIGITS` significant digits)."""
+    """The full ``ros__parameters`` of a tuned file: the base file with the tuned gains.
+
+    The gains are kept to the last bit (YAML writes a float's shortest exact form): the
+    closed loop with a 0.045 deg encoder is sensitive to them, and rounding to 10 digits
+    moves the chattering index of a run by tens of percent.
+    """
     params = dict(base)
-    params.update({k: _round(v) for k, v in gains.items()})
+    params.update({k: list(v) if isinstance(v, (list, tuple, np.ndarray)) else v
+                   for k, v in gains.items()})
     return params
 
 
@@ -240,8 +235,8 @@ def header_lines(kind, trial, why, study_text, scenario_text, arms_text, referen
     if reference is not None:
         lines.append(f'Reference, the paper-gain Controller 2 on the same runs: tracking '
                      f'{reference[0]:.4f} deg, chattering index {reference[1]:.4f} N m.')
-    lines.append(f'Gains rounded to {PARAMS_DIGITS} significant digits; everything else is '
-                 'the base params file.')
+    lines.append('Gains exactly as the study scored them (their last digits matter); '
+                 'everything else is the base params file.')
     lines.append('Use: controller --ros-args --params-file <this file>; '
                  f'trial --{kind}-params <this file>')
     return lines
@@ -360,7 +355,12 @@ def _find(runs, cell):
     return None
 
 
-def comparison_markdown(runs_by_set, level=3, sets=GAIN_SETS):
+#: The metrics of the comparison tables: key, title, unit.
+COMPARISON_METRICS = (('rmse_deg', 'RMSE', 'deg'), ('maxe_deg', 'MAXE', 'deg'),
+                      ('chattering', 'Chattering index', 'N·m'))
+
+
+def comparison_markdown(runs_by_set, level=3, sets=GAIN_SETS, metrics=COMPARISON_METRICS):
     """Tables of RMSE, MAXE and chattering per joint and cell, for each gain set.
 
     Parameters
@@ -371,6 +371,8 @@ def comparison_markdown(runs_by_set, level=3, sets=GAIN_SETS):
         Heading level of the table titles.
     sets : sequence of (kind, which)
         The gain sets shown, in row order (those missing from ``runs_by_set`` are left out).
+    metrics : sequence of (key, title, unit)
+        One table each (default :data:`COMPARISON_METRICS`).
 
     Returns
     -------
@@ -382,8 +384,7 @@ def comparison_markdown(runs_by_set, level=3, sets=GAIN_SETS):
     cells = _cells(runs_by_set)
     sets = [key for key in sets if key in runs_by_set]
     lines = []
-    for key, title, unit in (('rmse_deg', 'RMSE', 'deg'), ('maxe_deg', 'MAXE', 'deg'),
-                             ('chattering', 'Chattering index', 'N·m')):
+    for key, title, unit in metrics:
         lines += [f'{h} {title} ({unit}), metric window', '',
                   '| gains | joint | ' + ' | '.join(_cell_title(c) for c in cells) + ' |',
                   '| --- | --- |' + ' --- |' * len(cells)]

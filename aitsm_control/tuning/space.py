@@ -55,6 +55,8 @@ RANGE_FACTOR = 10.0
 EDGE_MARGIN = 0.05
 #: Smallest relative gap ``mu2 / mu1 - 1`` a sample may have (the rule is strict).
 MIN_GAP = 1e-3
+#: Relative distance below which a sampled gain is taken to be the base file's value.
+SNAP = 1e-12
 #: Relative margin below the effort limit kept by the switching rule's cap on k3.
 SWITCHING_MARGIN = 1e-6
 #: Ordered pairs (smaller, larger, strict) the parametrisation keeps in order.
@@ -422,6 +424,19 @@ class SearchSpace:
                 else:
                     out.append(float(lo + u * (hi - lo)))
             gains[name] = out
+        # A value within SNAP of the base file's is the base file's: the log/exp round trip
+        # of the base point is not exact, and the loop is sensitive to the last bit.
+        for name, value in gains.items():
+            base = self.fixed.get(name)
+            if base is None:
+                continue
+            if self.specs[name].kind == SCALAR:
+                if math.isclose(value, float(base), rel_tol=SNAP, abs_tol=0.0):
+                    gains[name] = float(base)
+            else:
+                ref = np.atleast_1d(np.asarray(base, dtype=float))
+                gains[name] = [float(b) if math.isclose(v, b, rel_tol=SNAP, abs_tol=0.0)
+                               else v for v, b in zip(value, ref, strict=True)]
         return gains
 
     def encode(self, gains):
