@@ -21,12 +21,10 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from aitsm_control.core import SPECS, load_params_file  # noqa: E402
-from aitsm_control.core.gains import PER_JOINT, SCALAR  # noqa: E402
+from aitsm_control.core import load_params_file  # noqa: E402
 from aitsm_control.plant import load_simulator_params  # noqa: E402
 from aitsm_control.trials.trial import load_controller_params  # noqa: E402
-from aitsm_control.tuning.evaluation import evaluate, scenario_set  # noqa: E402
-from aitsm_control.tuning.space import FIXED_BY_DEFAULT, STRUCTURAL  # noqa: E402
+from aitsm_control.tuning.evaluation import evaluate, nudged_spread, scenario_set  # noqa: E402
 
 
 def main():
@@ -41,26 +39,13 @@ def main():
     params = load_controller_params(args.params, kind)
     arm = load_simulator_params(REPO / 'config' / 'simulator.yaml')
     specs = scenario_set(kind)
-    rng = np.random.default_rng(args.seed)
-    names = [s.name for s in SPECS[kind] if s.kind in (PER_JOINT, SCALAR)
-             and s.name not in STRUCTURAL and s.name not in FIXED_BY_DEFAULT]
     base = evaluate(params, specs, [arm])
     print(f'{args.params}: tracking {base.tracking:.5f} deg, chattering {base.smoothness:.4f} '
           f'N m{" (" + base.failure + ")" if base.failure else ""}')
-    values = []
-    for _ in range(args.samples):
-        moved = dict(params)
-        for name in names:
-            x = np.asarray(params[name], dtype=float)
-            moved[name] = (x * (1.0 + rng.uniform(-args.rel, args.rel, x.shape))).tolist()
-        try:
-            ev = evaluate(moved, specs, [arm])
-        except ValueError as exc:  # a rule broken by the nudge (mu2 = mu1 + 1 ulp, ...)
-            print(f'  refused: {exc}')
-            continue
-        values.append(ev.values)
-        print(f'  gains x (1 +- {args.rel:g}): tracking {ev.tracking:.5f} deg, chattering '
-              f'{ev.smoothness:.4f} N m{" (" + ev.failure + ")" if ev.failure else ""}')
+    values = nudged_spread(kind, params, specs, [arm], args.rel, args.samples, args.seed)
+    for tracking, smoothness in values:
+        print(f'  gains x (1 +- {args.rel:g}): tracking {tracking:.5f} deg, chattering '
+              f'{smoothness:.4f} N m')
     if values:
         v = np.array(values)
         for i, label in enumerate(('tracking [deg]', 'chattering [N m]')):

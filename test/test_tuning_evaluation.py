@@ -16,6 +16,7 @@ from aitsm_control.tuning.evaluation import (
     ROBUST_FIELDS,
     _failure,
     evaluate,
+    nudged_spread,
     offline_metrics,
     robust_arms,
     scenario_set,
@@ -134,3 +135,14 @@ def test_an_arm_set_scores_the_worst_case():
     assert together.maxe == max(e.maxe for e in one)
     assert [e['arm'] for e in together.runs] == [0, 1, 2]
     assert len({e.tracking for e in one}) == 3  # the arms really differ
+
+
+def test_nudged_gains_move_the_chattering_index_more_than_the_tracking():
+    params, specs = PARAMS['itsm'], SHORT['itsm'][:1]
+    exact = evaluate(params, specs, [ARM])
+    nudged = np.array(nudged_spread('itsm', params, specs, [ARM], rel=1e-10, samples=3))
+    assert nudged.shape == (3, 2)
+    np.testing.assert_allclose(nudged[:, 0], exact.tracking, rtol=0.05)  # tracking: a hair
+    assert not np.all(nudged == np.array(exact.values))  # the nudges did change the run
+    again = np.array(nudged_spread('itsm', params, specs, [ARM], rel=1e-10, samples=3))
+    np.testing.assert_array_equal(nudged, again)  # seeded

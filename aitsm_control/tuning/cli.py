@@ -50,7 +50,7 @@ from ..trials.report import LABELS
 from ..trials.scenarios import MATRIX_PERIODS_S, SCENARIOS
 from ..trials.trial import DEFAULT_CONFIG_FILES, find_config_file, load_controller_params
 from . import outputs
-from .evaluation import PENALTY, evaluate, robust_arms, scenario_set
+from .evaluation import PENALTY, evaluate, nudged_spread, robust_arms, scenario_set
 from .space import SearchSpace, SpaceError
 from .study import (
     SAMPLERS,
@@ -440,6 +440,11 @@ def _write_outputs(args, setup, studies, info_studies, argv_used=()):
         make_gains(kind, load_controller_params(path, kind), setup.arm.control_dt)
         written[kind] = path
         gain_sets[(kind, 'tuned')] = load_controller_params(path, kind)
+    # How much of each score is luck: the picks and the reference with their gains nudged.
+    nudges = {}
+    for (kind, which), params in gain_sets.items():
+        if which == 'tuned' or kind == 'itsm':
+            nudges[(kind, which)] = nudged_spread(kind, params, setup.specs[kind], setup.arms)
     records = outputs.rerun_matrix(gain_sets, setup.specs, setup.arm, jobs=setup.workers)
     runs_by_set = outputs.summaries(records)
     figures = []
@@ -457,6 +462,9 @@ def _write_outputs(args, setup, studies, info_studies, argv_used=()):
         'fronts': fronts, 'picks': picks, 'why': why, 'paper_points': paper_points,
         'reference': ref_values, 'runs_by_set': runs_by_set, 'figures': figures,
         'paths': {k: str(p) for k, p in written.items()},
+        'nudges': nudges,
+        'scores': {**{(k, 'tuned'): picks[k].values for k in picks if picks[k] is not None},
+                   **({('itsm', 'paper'): ref_values} if ref_values else {})},
     }
     (out / 'report.md').write_text(outputs.render_report(info), encoding='utf-8')
     summary = {
@@ -465,6 +473,7 @@ def _write_outputs(args, setup, studies, info_studies, argv_used=()):
         'fronts': {kind: [_trial_json(t) for t in front] for kind, front in fronts.items()},
         'picks': {kind: None if t is None else _trial_json(t) for kind, t in picks.items()},
         'why': why, 'params_files': info['paths'],
+        'nudged': [{'controller': k, 'gains': w, 'values': v} for (k, w), v in nudges.items()],
         'runs': [{'controller': kind, 'gains': which, 'runs': runs}
                  for (kind, which), runs in runs_by_set.items()],
     }

@@ -244,3 +244,43 @@ def evaluate(params, specs, arms, run_metrics=None):
         per_arm.append((float(np.mean(rmse)), float(np.mean(chat)), float(np.mean(maxe))))
     worst = np.max(np.array(per_arm), axis=0)
     return Evaluation(float(worst[0]), float(worst[1]), float(worst[2]), '', runs)
+
+
+#: Relative size and count of the nudges of :func:`nudged_spread` (see docs/tuning.md).
+NUDGE_REL = 1e-10
+NUDGE_SAMPLES = 4
+
+
+def nudged_spread(kind, params, specs, arms, rel=NUDGE_REL, samples=NUDGE_SAMPLES, seed=0,
+                  run_metrics=None):
+    """Both objectives with every gain nudged by a hair: how much of a score is luck.
+
+    Each sample multiplies every gain of the spec table (but the structural ones and the
+    measurement filters) by ``1 + e``, ``e`` uniform in ``[-rel, rel]`` (seeded). With the
+    0.045 deg encoder, such a nudge changes which counts a run sees, and with them the
+    even/odd alternation of the command that makes up much of the chattering index.
+
+    Returns
+    -------
+    list of (float, float)
+        ``(tracking, smoothness)`` of each sample that scored without a penalty (a nudge that
+        breaks a rule, e.g. mu2 = mu1 (1 + 1 ulp), is left out).
+    """
+    from ..core import SPECS
+    from ..core.gains import PER_JOINT, SCALAR
+
+    held = ('joint_names', 'eta', 'effort_limit', 'velocity_cutoff_hz',
+            'acceleration_cutoff_hz')
+    names = [s.name for s in SPECS[kind] if s.kind in (PER_JOINT, SCALAR) and s.name not in held]
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(samples):
+        moved = dict(params)
+        for name in names:
+            x = np.asarray(params[name], dtype=float)
+            y = x * (1.0 + rng.uniform(-rel, rel, x.shape))
+            moved[name] = y.tolist() if x.ndim else float(y)
+        ev = evaluate(moved, specs, arms, run_metrics)
+        if not ev.penalized:
+            out.append(ev.values)
+    return out

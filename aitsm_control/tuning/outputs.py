@@ -482,6 +482,26 @@ def front_lines(fronts, paper_points):
     return lines
 
 
+def nudge_lines(nudges, scores):
+    """How much of each score is luck: the objectives with the gains nudged by 1e-10."""
+    lines = []
+    for (kind, which), values in nudges.items():
+        if not values or (kind, which) not in scores:
+            continue
+        v = np.asarray(values)
+        t, c = scores[(kind, which)]
+        lines.append(f'- {set_label(kind, which)}, gains nudged by 1e-10 ({len(values)} '
+                     f'samples): tracking {v[:, 0].min():.4f}-{v[:, 0].max():.4f} deg (scored '
+                     f'{t:.4f}), chattering index {v[:, 1].min():.4f}-{v[:, 1].max():.4f} N·m '
+                     f'(scored {c:.4f}).')
+    if lines:
+        lines.insert(0, '- The chattering index is sensitive to the last digits of the gains '
+                        '(the encoder counts a run sees decide the even/odd alternation of the '
+                        'command); the tracking objective is not:')
+        lines[1:] = ['  ' + line for line in lines[1:]]
+    return lines
+
+
 def _dominates(a, b):
     return a[0] <= b[0] and a[1] <= b[1] and (a[0] < b[0] or a[1] < b[1])
 
@@ -645,6 +665,7 @@ def render_report(info):
         ref = info['reference']
         lines.append(f'- Reference, the paper-gain Controller 2 on the same runs: '
                      f'{ref[0]:.4f} deg, {ref[1]:.4f} N·m.')
+    lines += nudge_lines(info.get('nudges') or {}, info.get('scores') or {})
     lines.append('')
     for kind, front in info['fronts'].items():
         pick = info['picks'].get(kind)
