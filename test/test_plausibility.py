@@ -143,6 +143,13 @@ def test_reference_rules():
     assert not c.faulted
 
 
+def test_reference_without_the_jump_rule_may_step():
+    c = PlausibilityChecker(PlausibilityLimits.default(2), jumps=False)
+    assert c.check(np.zeros(2), 0.0, np.zeros(2), np.zeros(2)) is None
+    assert c.check(np.array([1.0, -2.0]), DT, np.zeros(2), np.zeros(2)) is None  # a step
+    assert c.check(np.array([1e6, 0.0]), 2 * DT, np.zeros(2), np.zeros(2)) is not None
+
+
 def test_sample_check_form_takes_the_stamp_in_ns():
     c = checker(max_velocity=1.0, encoder_step=0.0)
     assert c(np.zeros(2), 1_000_000_000) is None

@@ -13,6 +13,8 @@ but impossible ones that :mod:`.joint_state_check` lets through:
   allowance grows with ``dt``, so a joint that moved while samples were dropped is still
   accepted once it is back.
 - For reference points also ``|dqd| <= max_velocity`` and ``|ddqd| <= max_acceleration``.
+  A reference is usually checked without the jump rule (``jumps=False``): a new set-point
+  is a command, not a measurement, and may step.
 
 An implausible point is dropped and counted; ``implausible_limit`` in a row are a fault
 (``faulted``; :meth:`PlausibilityChecker.check` reports ``'faulted'`` once). The fault ends
@@ -202,6 +204,8 @@ class PlausibilityChecker:
     limits : PlausibilityLimits
     joint_names : sequence of str, optional
         For the messages (default ``joint1``, ``joint2``, ...).
+    jumps : bool, optional
+        Apply the jump rule (default True; False for a reference that may step).
 
     Attributes
     ----------
@@ -218,8 +222,9 @@ class PlausibilityChecker:
         Why the last dropped point was dropped.
     """
 
-    def __init__(self, limits, joint_names=None):
+    def __init__(self, limits, joint_names=None, jumps=True):
         self.limits = limits
+        self.jumps = bool(jumps)
         n = limits.n_joints
         self.joint_names = (tuple(joint_names) if joint_names is not None
                             else tuple(f'joint{i + 1}' for i in range(n)))
@@ -280,9 +285,10 @@ class PlausibilityChecker:
         dq = _NONE if dqd is None else np.asarray(dqd, dtype=np.float64)
         ddq = _NONE if ddqd is None else np.asarray(ddqd, dtype=np.float64)
         dt = max(t - self._t, 0.0)
-        worst = _check(q, dt, self._q, self._has_ref, lim.position_min, lim.position_max,
-                       lim.max_velocity, lim.encoder_step, dq, ddq, lim.max_acceleration,
-                       self._codes)
+        worst = _check(q, dt, self._q, self._has_ref and self.jumps, lim.position_min,
+                       lim.position_max,
+                       lim.max_velocity, lim.encoder_step, dq, ddq,
+                       lim.max_acceleration, self._codes)
         if worst == _OK:
             self._accept(q, t)
             return None
