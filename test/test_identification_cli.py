@@ -173,3 +173,34 @@ def test_the_package_s_own_lockstep_trial_bag_is_read_either_way(tmp_path, domai
                           capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert (tmp_path / 'again' / 'bags' / 'one_aitsm_T4' / 'metadata.yaml').is_file()
+
+
+@pytest.mark.slow
+def test_a_joint_that_hardly_moves_keeps_what_it_cannot_show(tmp_path):
+    # Joint 1 swings (30 deg, T = 5 s), joint 2 is held: its friction and the cable terms
+    # are not determined by such data, and are kept, with warnings.
+    from aitsm_control.identification.data import write_run_bag
+    from aitsm_control.simulation.closed_loop import run_record
+    from aitsm_control.trials.scenarios import RunSpec
+    from aitsm_control.trials.trial import load_controller_params
+
+    arm = load_simulator_params(find_config_file('simulator.yaml'))
+    law = load_controller_params(find_config_file('aitsm.yaml'), 'aitsm')
+    record = run_record(RunSpec('aitsm', 'one', 5.0, amplitude_deg=(30.0, 0.0), n_periods=6),
+                        law, arm)
+    bag = write_run_bag(record, arm, tmp_path / 'bag')
+    start = arm.replace(coulomb_friction=(0.2, 0.3), cable_stiffness=(1000.0, 1000.0))
+    (tmp_path / 'start.yaml').write_text(
+        '/**/simulator:\n  ros__parameters:\n'
+        + ''.join(f'    {k}: {v}\n' for k, v in start.to_mapping().items()))
+    assert main([str(bag), '--init', str(tmp_path / 'start.yaml'), '--out',
+                 str(tmp_path / 'id'), '--no-plots']) == 0
+    found = load_simulator_params(tmp_path / 'id' / 'simulator_identified.yaml')
+    assert found.coulomb_friction[1] == 0.3          # joint 2's: kept
+    assert found.coulomb_friction[0] == pytest.approx(arm.coulomb_friction[0], rel=0.02)
+    assert found.cable_stiffness == start.cable_stiffness
+    report = (tmp_path / 'id' / 'report.md').read_text()
+    assert 'joint2 moves slower than 0.05 rad/s most of the time' in report
+    assert 'the output-error step needs every joint moving: joint2 hardly moved' in report
+    # gravity is still seen on the held joint (within 2 %: its kept friction is 2x off)
+    np.testing.assert_allclose(base_parameters(found)[3], base_parameters(arm)[3], rtol=0.02)

@@ -333,6 +333,8 @@ class BaseFit:
     r2: np.ndarray
     samples: int
     condition: float
+    still: tuple = ()
+    joint_names: tuple = ('joint1', 'joint2')
 
     @property
     def identified(self):
@@ -363,20 +365,31 @@ def _excited(a_scaled, free, names, warnings):
 
 
 def _moving_rows(prep, rows, options, warnings, joint_names):
-    """(k, 2) 1.0 where a joint's row is used, 0.0 where it moves too slowly (FitOptions)."""
+    """Where each joint moves fast enough for its friction to show (FitOptions).
+
+    Returns
+    -------
+    keep : (k, 2) ndarray
+        1.0 where a joint's row is used, 0.0 where it moves too slowly.
+    still : list of int
+        Joints that move too slowly most of the time: all their rows are used (they still
+        carry gravity and coupling), but their friction is not fitted.
+    """
     slow = np.abs(prep.dq) < options.low_speed_rad_s
     margin = int(round(options.low_speed_margin_s / prep.dt))
     if margin > 0:
         slow = ndimage.binary_dilation(slow, structure=np.ones((2 * margin + 1, 1), bool))
     keep = ~slow[rows]
+    still = []
     for j in range(keep.shape[1]):
         if keep[:, j].mean() < 0.2:
             warnings.append(
                 f'{joint_names[j]} moves slower than {options.low_speed_rad_s:g} rad/s most of '
-                'the time: its rows are all used, and its Coulomb and viscous friction may be '
-                'biased by the dither of the closed loop near reversals (docs/identification.md)')
+                'the time: its friction is not determined (its Coulomb and viscous terms keep '
+                'their starting values; docs/identification.md)')
             keep[:, j] = True
-    return keep.astype(float)
+            still.append(j)
+    return keep.astype(float), still
 
 
 def _wls(a, b, free, weights):
@@ -407,7 +420,7 @@ def fit_base(prep, start, fixed_base, options, warnings, joint_names=('joint1', 
     fs = 1.0 / prep.dt
     step = max(1, int(fs / (8.0 * options.fit_cutoff_hz)))
     rows = np.flatnonzero(prep.interior)[::step]
-    keep = _moving_rows(prep, rows, options, warnings, joint_names)
+    keep, still = _moving_rows(prep, rows, options, warnings, joint_names)
     # A row left out is a row of zeros: it adds nothing to the normal equations.
     a = prep.y_f[rows] * keep[:, :, None]
     b = prep.tau_f[rows] * keep
@@ -417,6 +430,12 @@ def fit_base(prep, start, fixed_base, options, warnings, joint_names=('joint1', 
     for i in fixed_base:
         status[i] = 'kept (--fix)'
     free = [i for i in range(n_par) if i not in fixed_base]
+    for j in still:
+        for name in (f'FC{j + 1}', f'FV{j + 1}'):
+            i = BASE_NAMES.index(name)
+            if i in free:
+                free.remove(i)
+                status[i] = 'not excited: kept'
     scales = np.sqrt(np.mean(np.square(a), axis=(0, 1)))
     scales = np.where(scales > 0.0, scales, 1.0)
     free, unexcited = _excited((a / scales).reshape(-1, n_par), free, BASE_NAMES, warnings)
@@ -472,7 +491,8 @@ def fit_base(prep, start, fixed_base, options, warnings, joint_names=('joint1', 
     a_free = (a[:, :, free] / scales[free]).reshape(-1, len(free))
     s = np.linalg.svd(a_free, compute_uv=False)
     return BaseFit(BASE_NAMES, start, estimate, se, status, residual_rms, torque_rms, r2,
-                   int(keep.sum()), float(s[0] / s[-1]) if s[-1] > 0 else math.inf)
+                   int(keep.sum()), float(s[0] / s[-1]) if s[-1] > 0 else math.inf,
+                   tuple(still), tuple(joint_names))
 
 
 def _block_bootstrap(a, b, free, weights, block, count, rng):
@@ -672,8 +692,17 @@ def _log_bounds(p, names):
     return np.array(lower), np.array(upper)
 
 
+#: Output-error windows at least, or the step is skipped.
+MIN_WINDOWS = 20
+
+
 def make_windows(prep, options, max_windows=None):
-    """Output-error windows spread over the interior of the segments."""
+    """Output-error windows, apart, spread over the interior of the segments.
+
+    They start anywhere: the reversals, where the friction steps, are what excites the
+    cable most (windows started only while every joint moved lost joint 2's stiffness on
+    the paper's sinusoid).
+    """
     length = int(round(options.window_s / prep.dt))
     max_windows = options.max_windows if max_windows is None else max_windows
     candidates = []
@@ -683,7 +712,7 @@ def make_windows(prep, options, max_windows=None):
             continue
         first, last = idx[0], idx[-1] - length - 1
         candidates.extend(range(first, last + 1, length))
-    if not candidates:
+    if len(candidates) < MIN_WINDOWS:
         return None
     candidates = np.array(candidates)
     if candidates.size > max_windows:
@@ -719,12 +748,19 @@ def fit_elastic(p, prep, fixed, base_fit, options, warnings, encoder_step):
     (ArmParams, ElasticFit or None)
     """
     names = _elastic_candidates(p, fixed, base_fit)
+    if base_fit.still and names:
+        # A joint held by its friction most of the time: its cable deflection at a window's
+        # start is anything its Coulomb level allows, and the fit would fit that instead.
+        warnings.append('the output-error step needs every joint moving: '
+                        + ', '.join(base_fit.joint_names[j] for j in base_fit.still)
+                        + ' hardly moved; the elastic terms keep their starting values')
+        return p, None
     windows = make_windows(prep, options)
     if not names or windows is None:
         if windows is None and names:
-            warnings.append('too little data for the output-error step (windows of '
-                            f'{options.window_s:g} s); the elastic terms keep their starting '
-                            'values')
+            warnings.append(f'too little data for the output-error step (fewer than '
+                            f'{MIN_WINDOWS} windows of {options.window_s:g} s); the elastic '
+                            'terms keep their starting values')
         return p, None
     start = np.array([_get(p, k) for k in names])
     skip = int(round(options.burn_in_s / prep.dt))

@@ -91,6 +91,22 @@ def _table(header, rows):
     return out
 
 
+def _physical_errors(result):
+    """Standard errors of the physical values that are identified on their own."""
+    base, out = result.base, {}
+    for scalar, name in (('motor_inertia[1]', 'IM2'), ('coulomb_friction[0]', 'FC1'),
+                         ('coulomb_friction[1]', 'FC2')):
+        i = BASE_NAMES.index(name)
+        if result.status.get(scalar) == 'identified' and math.isfinite(base.se[i]):
+            out[scalar] = float(base.se[i])
+    el = result.elastic
+    if el is not None:
+        for i, scalar in enumerate(el.names):
+            if el.status[i] == 'identified':
+                out[scalar] = float(el.rel_se[i] * el.final[i])
+    return out
+
+
 def render_report(result, sources, predictions, command=None, figures=()):
     """The text of ``report.md``.
 
@@ -198,13 +214,18 @@ def render_report(result, sources, predictions, command=None, figures=()):
               'consistent choice that reproduces them (the smallest relative change from the '
               'starting file), not values the data determines on their own.', '']
     rows = []
+    errors = _physical_errors(result)
     for name in FITTABLE:
         for j in (0, 1):
             a, b = getattr(init, name)[j], getattr(params, name)[j]
             change = (b / a - 1.0) if a else float('nan')
-            rows.append([f'`{name}[{j}]`', UNITS[name], _fmt(a), _fmt(b),
-                         _pct(change) if a else '-', result.status[f'{name}[{j}]']])
-    lines += _table(['value', 'unit', 'start', 'identified', 'change', 'status'], rows)
+            scalar = f'{name}[{j}]'
+            rows.append([f'`{scalar}`', UNITS[name], _fmt(a), _fmt(b),
+                         _pct(change) if a else '-',
+                         _fmt(errors[scalar], 2) if scalar in errors else '-',
+                         result.status[scalar]])
+    lines += _table(['value', 'unit', 'start', 'identified', 'change', 'standard error',
+                     'status'], rows)
     lines += ['', 'Kept from the starting file: every other value (link lengths, gravity, '
               'payload, encoder, limits, start pose, disturbance, rates).', '']
 
