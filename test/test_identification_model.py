@@ -95,3 +95,18 @@ def test_condition_number_of_hand_made_regressors():
 def test_regressor_shapes():
     y = regressor(np.zeros((7, 2)), np.zeros((7, 2)), np.zeros((7, 2)), 0.35, 9.81, 0.01)
     assert y.shape == (7, 2, len(BASE_NAMES))
+
+
+def test_the_identification_package_never_imports_rclpy():
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    code = ('import sys\n'
+            'import aitsm_control.identification, aitsm_control.identification.cli\n'
+            'import aitsm_control.identification.trial_runs\n'
+            "assert 'rclpy' not in sys.modules, 'rclpy was imported'\n"
+            "print('clean')")
+    proc = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                          cwd=Path(__file__).resolve().parent.parent, timeout=120)
+    assert proc.returncode == 0 and proc.stdout.strip() == 'clean', proc.stderr
