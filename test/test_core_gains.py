@@ -70,18 +70,29 @@ def test_spec_defaults_build_valid_gains():
     ('lambda', 1.2, r"'lambda'.*\(0, 1\)"),
     ('alpha', [2.0], r"'alpha'.* has 1 values, expected 2"),
     ('alpha', [2.0, 2.0, 2.0], r"'alpha'.* has 3 values, expected 2"),
-    ('beta', [1.0, -2.0], r"'beta'.*> 0"),
-    ('mu1', [4.5, 0.0], r"'mu1'.*> 0"),
+    ('beta', [1.0, -2.0], r"'beta'.*in \(0, 100\]"),
+    ('mu1', [4.5, 0.0], r"'mu1'.*in \(0, 1000\]"),
     ('mu2', [9.0, 5.0], r"'mu2'.*mu2 > mu1"),
     ('mu2', [4.5, 12.0], r"'mu2'.*mu2 > mu1"),
-    ('theta_max', [0.2, 0.0], r"'theta_max'.*> 0"),
+    ('theta_max', [0.2, 0.0], r"'theta_max'.*in \(0, 10\]"),
     ('theta0', [0.3, 0.0], r"'theta0'.*theta0 <= theta_max"),
-    ('theta0', [-0.1, 0.0], r"'theta0'.*>= 0"),
-    ('boundary', [0.0, 0.06], r"'boundary'.*> 0"),
-    ('effort_limit', [40.0, -1.0], r"'effort_limit'.*> 0"),
-    ('m_bar', [0.012, 0.0], r"'m_bar'.*> 0"),
+    ('theta0', [-0.1, 0.0], r"'theta0'.*in \[0, 10\]"),
+    ('boundary', [0.0, 0.06], r"'boundary'.*in \(0, 100\]"),
+    ('effort_limit', [40.0, -1.0], r"'effort_limit'.*in \(0, 10000\]"),
+    ('m_bar', [0.012, 0.0], r"'m_bar'.*in \(0, 0.1\]"),
     ('eta', 0.0025, r"'eta'.*whole multiple"),
-    ('eta', 0.0, r"'eta'.*> 0"),
+    ('eta', 0.0, r"'eta'.*in \(0, 0.1\]"),
+    # Upper bounds: a finite but absurd value is refused, naming the rule.
+    ('alpha', [1e300, 2.0], r"'alpha' = \[1e\+300, 2.0\] is out of range.*\(0, 100\]"),
+    ('rho1', [1e6, 1.2], r"'rho1'.*\[0, 100\]"),
+    ('m_bar', [10.0, 0.012], r"'m_bar'.*\(0, 0.1\]"),
+    ('k1', [11.0, 0.4], r"'k1'.*\(0, 10\]"),
+    ('effort_limit', [1e300, 40.0], r"'effort_limit'.*\(0, 10000\]"),
+    ('eta', 1e300, r"'eta'.*\(0, 0.1\]"),
+    ('mu2', [9.0, 1001.0], r"'mu2'.*\(0, 1000\]"),
+    ('k3', [10.5, 0.5], r"'k3'.*\[0, 10\]"),
+    # The switching term alone beyond the drive: 0.012 * 0.5 * (1 + 0.2) = 0.0072 > 0.007 N m.
+    ('effort_limit', [0.007, 40.0], r"'k3'.*m_bar k3 \(1 \+ k4 theta_max\) <= effort_limit"),
     ('velocity_cutoff_hz', 500.0, r"'velocity_cutoff_hz'.*Nyquist"),
     ('acceleration_cutoff_hz', -1.0, r"'acceleration_cutoff_hz'.*>= 0"),
     ('alpha', 'abc', r"'alpha' = 'abc': expected a list of 2 numbers"),
@@ -111,8 +122,15 @@ def test_unknown_kind_is_refused(aitsm_params):
 
 def test_itsm_rules(itsm_params):
     itsm_params['mu'] = [0.02, -0.1]
-    with pytest.raises(ValueError, match=r"'mu'.*> 0"):
+    with pytest.raises(ValueError, match=r"'mu'.*\(0, 1000\]"):
         make_gains('itsm', itsm_params, DT)
+    # Controller 2's switching term at theta0: 0.1 * 10 * (1 + 40) = 41 > 40 N m.
+    itsm_params['mu'] = [0.02, 0.1]
+    itsm_params.update(m_bar=[0.1, 0.012], k3=[10.0, 0.5], theta0=[40.0, 3.0])
+    with pytest.raises(ValueError, match=r"'k3'.*m_bar k3 \(1 \+ k4 theta0\)"):
+        make_gains('itsm', itsm_params, DT)
+    itsm_params['theta0'] = [39.0, 3.0]  # 40 N m: accepted
+    make_gains('itsm', itsm_params, DT)
 
 
 def test_joint_count_follows_joint_names(aitsm_params):
@@ -143,8 +161,9 @@ def test_gains_are_immutable_and_replace_validates(aitsm_params):
 def test_spec_range_text():
     by_name = {s.name: s for s in AITSM_SPECS + ITSM_SPECS}
     assert by_name['gamma1'].range_text() == '(0, 1)'
-    assert by_name['rho1'].range_text() == '>= 0'
-    assert by_name['k1'].range_text() == '> 0'
+    assert by_name['rho1'].range_text() == '[0, 100]'
+    assert by_name['k1'].range_text() == '(0, 10]'
+    assert by_name['m_bar'].range_text() == '(0, 0.1]'
 
 
 def test_params_file_errors(tmp_path):

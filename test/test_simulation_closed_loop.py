@@ -149,9 +149,10 @@ def test_paper_matrix_run_agrees_with_run_offline(shipped_arm, name):
 
 def _diverging(kind, shipped_arm):
     # Both filters off makes joint 2's TDE loop unstable (README "Filters"); with the clip
-    # of law and drive raised to 1e6 N m nothing bounds its growth.
-    arm = shipped_arm.replace(effort_limit=(1e6, 1e6))
-    return arm, _params(kind, effort_limit=[1e6, 1e6], **FILTERS_OFF)
+    # of law and drive raised to 1e4 N m (effort_limit's upper bound) nothing bounds its
+    # growth.
+    arm = shipped_arm.replace(effort_limit=(1e4, 1e4))
+    return arm, _params(kind, effort_limit=[1e4, 1e4], **FILTERS_OFF)
 
 
 @pytest.mark.parametrize('kind', ['aitsm', 'itsm'])

@@ -70,8 +70,8 @@ def test_the_compiled_loop_and_the_offline_run_score_alike():
 @pytest.mark.parametrize('change, phrase', [
     # Both filters off: joint 2's cable mode makes the TDE loop unstable (README "Filters").
     ({'velocity_cutoff_hz': 0.0, 'acceleration_cutoff_hz': 0.0}, 'one_aitsm_T8: lost tracking'),
-    # m_bar ten times the paper's breaks the TDE condition m_bar < 2 M(q).
-    ({'m_bar': [0.12, 0.12]}, 'one_aitsm_T8: lost tracking'),
+    # m_bar at its bound, 8 times the paper's, breaks the TDE condition m_bar < 2 M(q).
+    ({'m_bar': [0.1, 0.1]}, 'one_aitsm_T8: lost tracking'),
     ({'gamma1': 1.5}, "refused: parameter 'gamma1' = 1.5 is out of range"),
 ])
 def test_a_failed_run_scores_the_finite_penalty(change, phrase):

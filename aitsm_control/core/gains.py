@@ -36,30 +36,42 @@ def _spec(name, kind, unit, description, paper=None, lower=None, lower_open=Fals
 
 _POSITIVE = {'lower': 0.0, 'lower_open': True}
 _NON_NEGATIVE = {'lower': 0.0}
+# Upper bounds: each description says why a larger value is meaningless on an arm like the
+# paper's (40 N m drives, a 0.045 deg encoder, a 49 Hz cable mode, 1 kHz); docs/law.md,
+# "Gain bounds", has what a 200 ms burst at and beyond each bound does to the simulated
+# arm. They refuse absurd values (1e300); the law's health check (laws.py) catches what a
+# set of bounded gains can still do.
 _UNIT_OPEN = {'lower': 0.0, 'lower_open': True, 'upper': 1.0, 'upper_open': True}
 
 _JOINT_NAMES = _spec('joint_names', NAMES, '-', 'Joints the law controls, in this order.',
                      ['joint1', 'joint2'])
 _COMMON_HEAD = [
     _JOINT_NAMES,
-    _spec('alpha', PER_JOINT, '-', 'Gain on sig(de)^gamma1 in the manifold integrand (6).',
-          [2.0, 2.0], **_POSITIVE),
-    _spec('beta', PER_JOINT, '-', 'Gain on sig(e)^gamma2 in the manifold integrand (6).',
-          [1.0, 2.0], **_POSITIVE),
+    _spec('alpha', PER_JOINT, '-', 'Gain on sig(de)^gamma1 in the manifold integrand (6). At '
+          'most 100 (50 x the paper): k_hat alpha sig(de) feeds encoder velocity noise '
+          'straight into the acceleration demand.', [2.0, 2.0], **_POSITIVE, upper=100.0),
+    _spec('beta', PER_JOINT, '-', 'Gain on sig(e)^gamma2 in the manifold integrand (6). At '
+          'most 100 (50 x the paper), as alpha.', [1.0, 2.0], **_POSITIVE, upper=100.0),
     _spec('gamma1', SCALAR, '-', 'Fractional power of (6); gamma2 = gamma1/(2 - gamma1).',
           0.8, **_UNIT_OPEN),
-    _spec('rho1', PER_JOINT, '1/s', 'Linear reaching-law gain rho1*s (8).', [1.8, 1.2],
-          **_NON_NEGATIVE),
+    _spec('rho1', PER_JOINT, '1/s', 'Linear reaching-law gain rho1*s (8). At most 100, a '
+          'third of the 49 Hz cable mode (308 rad/s): a faster reaching law excites it.',
+          [1.8, 1.2], **_NON_NEGATIVE, upper=100.0),
 ]
 _COMMON_TAIL = [
     _spec('m_bar', PER_JOINT, 'kg m^2', 'Constant inertia estimate of TDE (4), (14); '
-          'needs 0 < m_bar < 2 M(q).', [0.012, 0.012], **_POSITIVE),
-    _spec('eta', SCALAR, 's', 'TDE delay (13); a whole number of sample periods, d = eta/dt.',
-          0.002, **_POSITIVE),
+          'needs 0 < m_bar < 2 M(q). At most 0.1: beyond, that fails on joint 2 of an arm '
+          "the size of the paper's (M = 0.036 on the simulated arm).", [0.012, 0.012],
+          **_POSITIVE, upper=0.1),
+    _spec('eta', SCALAR, 's', 'TDE delay (13); a whole number of sample periods, d = eta/dt. '
+          'At most 0.1 s: five periods of the 49 Hz cable mode, far past where w(t - eta) '
+          'estimates w(t).', 0.002, **_POSITIVE, upper=0.1),
     _spec('boundary', PER_JOINT, 'rad/s', 'Boundary layer of sat(s/boundary), which replaces '
-          "sgn(s) as in the paper's experiments.", [0.06, 0.06], **_POSITIVE),
+          "sgn(s) as in the paper's experiments. At most 100: wider, sat stays linear for "
+          'every |s| of a moving arm.', [0.06, 0.06], **_POSITIVE, upper=100.0),
     _spec('effort_limit', PER_JOINT, 'N m', 'Output clip |tau| <= effort_limit; the clipped '
-          'torque is what TDE remembers.', None, **_POSITIVE, default=[40.0, 40.0],
+          "torque is what TDE remembers. At most 1e4 (250 x the paper arm's 42 N m).", None,
+          **_POSITIVE, upper=1e4, default=[40.0, 40.0],
           note='not in the paper: 1.27 N m x 33 reduction, less losses'),
     _spec('velocity_cutoff_hz', SCALAR, 'Hz', 'First-order low-pass on the differenced joint '
           'velocity; 0 = off.', None, **_NON_NEGATIVE, default=10.0,
@@ -72,41 +84,53 @@ _COMMON_TAIL = [
 ]
 
 AITSM_SPECS = _COMMON_HEAD + [
-    _spec('rho2', PER_JOINT, '1/s', 'Fast-TSM reaching-law gain rho2*sig(s)^lambda (8).',
-          [0.35, 0.25], **_NON_NEGATIVE),
+    _spec('rho2', PER_JOINT, '1/s', 'Fast-TSM reaching-law gain rho2*sig(s)^lambda (8). At '
+          'most 100, as rho1.', [0.35, 0.25], **_NON_NEGATIVE, upper=100.0),
     _spec('lambda', SCALAR, '-', 'Power of the fast-TSM reaching term (8).', 0.8,
           **_UNIT_OPEN),
-    _spec('mu1', PER_JOINT, '1/rad', 'Growth rate of theta when |s| > delta (9).', [4.5, 9.0],
-          **_POSITIVE),
-    _spec('mu2', PER_JOINT, '1/rad', 'Decay rate of theta when |s| <= delta (9); mu2 > mu1.',
-          [9.0, 12.0], **_POSITIVE),
-    _spec('theta_max', PER_JOINT, '-', 'Upper bound of the adaptive variable theta (9).',
-          [0.2, 0.2], **_POSITIVE),
-    _spec('delta', PER_JOINT, 'rad/s', 'Dead band Delta of the adaptive law (9) on |s|.',
-          [0.025, 0.03], **_POSITIVE),
+    _spec('mu1', PER_JOINT, '1/rad', 'Growth rate of theta when |s| > delta (9). At most '
+          '1000: at |s| = 0.2 rad/s theta would cross 0..0.2 in one sample, switching instead '
+          'of adapting.', [4.5, 9.0], **_POSITIVE, upper=1000.0),
+    _spec('mu2', PER_JOINT, '1/rad', 'Decay rate of theta when |s| <= delta (9); mu2 > mu1. '
+          'At most 1000, as mu1.', [9.0, 12.0], **_POSITIVE, upper=1000.0),
+    _spec('theta_max', PER_JOINT, '-', 'Upper bound of the adaptive variable theta (9). At '
+          'most 10 (50 x the paper): with k2, k4 <= 100 the adaptive gains span at most '
+          'x1000.', [0.2, 0.2], **_POSITIVE, upper=10.0),
+    _spec('delta', PER_JOINT, 'rad/s', 'Dead band Delta of the adaptive law (9) on |s|. At '
+          'most 10 (50 x the largest |s| of the paper runs): wider, theta never grows.',
+          [0.025, 0.03], **_POSITIVE, upper=10.0),
     _spec('theta0', PER_JOINT, '-', 'Initial theta; 0 <= theta0 <= theta_max.', [0.0, 0.0],
-          **_NON_NEGATIVE),
-    _spec('k1', PER_JOINT, '1/s', 'Base manifold gain, k_hat = k1 (1 + k2 theta) (10).',
-          [0.2, 0.4], **_POSITIVE),
-    _spec('k2', PER_JOINT, '-', 'Adaptive share of the manifold gain (10).', [5.0, 2.5],
-          **_NON_NEGATIVE),
+          **_NON_NEGATIVE, upper=10.0),
+    _spec('k1', PER_JOINT, '1/s', 'Base manifold gain, k_hat = k1 (1 + k2 theta) (10). At '
+          'most 10 (25 x the paper): k_hat g feeds the integrand, and with it encoder noise, '
+          'straight into the acceleration demand.', [0.2, 0.4], **_POSITIVE, upper=10.0),
+    _spec('k2', PER_JOINT, '-', 'Adaptive share of the manifold gain (10). At most 100.',
+          [5.0, 2.5], **_NON_NEGATIVE, upper=100.0),
     _spec('k3', PER_JOINT, 'rad/s^2', 'Base switching gain, rho3_hat = k3 (1 + k4 theta) '
-          '(10).', [0.5, 0.5], **_NON_NEGATIVE),
-    _spec('k4', PER_JOINT, '-', 'Adaptive share of the switching gain (10).', [1.0, 1.0],
-          **_NON_NEGATIVE),
+          '(10). At most 10 (20 x the paper): its gain in the boundary layer, k3/boundary, '
+          'then nears the cable mode. Also m_bar k3 (1 + k4 theta_max) <= effort_limit.',
+          [0.5, 0.5], **_NON_NEGATIVE, upper=10.0),
+    _spec('k4', PER_JOINT, '-', 'Adaptive share of the switching gain (10). At most 100.',
+          [1.0, 1.0], **_NON_NEGATIVE, upper=100.0),
 ] + _COMMON_TAIL
 
 ITSM_SPECS = _COMMON_HEAD + [
     _spec('mu', PER_JOINT, '1/rad', 'Growth rate of theta when |s| > delta; theta never '
-          'decreases (17).', [0.02, 0.1], **_POSITIVE),
-    _spec('delta', PER_JOINT, 'rad/s', 'Dead band on |s| below which theta holds.',
-          [0.035, 0.04], **_POSITIVE),
-    _spec('theta0', PER_JOINT, '-', 'Initial theta.', [4.0, 3.0], **_NON_NEGATIVE),
-    _spec('k1', PER_JOINT, '1/s', 'Constant manifold gain of (18).', [0.2, 0.4], **_POSITIVE),
-    _spec('k3', PER_JOINT, 'rad/s^2', 'Base switching gain, A_hat = k3 (1 + k4 theta).',
-          [0.5, 0.5], **_NON_NEGATIVE),
-    _spec('k4', PER_JOINT, '-', 'Adaptive share of the switching gain.', [1.0, 1.0],
-          **_NON_NEGATIVE),
+          'decreases (17). At most 1000: at |s| = 0.2 rad/s theta would grow 0.2 per sample.',
+          [0.02, 0.1], **_POSITIVE, upper=1000.0),
+    _spec('delta', PER_JOINT, 'rad/s', 'Dead band on |s| below which theta holds. At most 10 '
+          '(50 x the largest |s| of the paper runs): wider, theta never grows.',
+          [0.035, 0.04], **_POSITIVE, upper=10.0),
+    _spec('theta0', PER_JOINT, '-', 'Initial theta. At most 1000; also m_bar k3 '
+          '(1 + k4 theta0) <= effort_limit.', [4.0, 3.0], **_NON_NEGATIVE, upper=1000.0),
+    _spec('k1', PER_JOINT, '1/s', 'Constant manifold gain of (18). At most 10, as for the '
+          'proposed law.', [0.2, 0.4], **_POSITIVE, upper=10.0),
+    _spec('k3', PER_JOINT, 'rad/s^2', 'Base switching gain, A_hat = k3 (1 + k4 theta). At '
+          'most 10, as for the proposed law. Also m_bar k3 (1 + k4 theta0) <= '
+          'effort_limit.', [0.5, 0.5], **_NON_NEGATIVE, upper=10.0),
+    _spec('k4', PER_JOINT, '-', 'Adaptive share of the switching gain. At most 10: with '
+          'theta0 = 4 it multiplies A_hat by up to 41.', [1.0, 1.0], **_NON_NEGATIVE,
+          upper=10.0),
 ] + _COMMON_TAIL
 
 SPECS = {'aitsm': AITSM_SPECS, 'itsm': ITSM_SPECS}
@@ -152,6 +176,22 @@ def parse_parameters(kind, params):
                          f'controller kind {kind!r}')
     names = _JOINT_NAMES.parse(params['joint_names'])
     return {spec.name: spec.parse(params[spec.name], len(names)) for spec in specs}
+
+
+def _check_switching(g, theta, theta_name):
+    """``m_bar k3 (1 + k4 theta) <= effort_limit``: the switching term fits the drive.
+
+    A switching term whose amplitude alone exceeds the effort limit makes the law bang-bang
+    at full torque; the law's health check faults on it every tick, so such gains are
+    refused here instead (``theta`` is ``theta_max`` for the proposed law, ``theta0`` for
+    Controller 2, whose theta grows from there).
+    """
+    amplitude = g.m_bar * g.k3 * (1.0 + g.k4 * theta)
+    if np.any(amplitude > g.effort_limit):
+        raise ValueError(f"parameter 'k3' = {g.k3.tolist()!r} is out of range: must satisfy "
+                         f'm_bar k3 (1 + k4 {theta_name}) <= effort_limit per joint (that '
+                         f'is {amplitude.tolist()!r} N m, effort_limit = '
+                         f'{g.effort_limit.tolist()!r})')
 
 
 def _check_common(g, dt):
@@ -269,7 +309,8 @@ class AitsmGains(_GainsBase):
             object.__setattr__(self, k, v)
 
     def check(self):
-        """Cross-parameter rules of (9): mu2 > mu1, 0 <= theta0 <= theta_max; eta, cutoffs."""
+        """Cross-parameter rules of (9): mu2 > mu1, 0 <= theta0 <= theta_max; eta, cutoffs;
+        the switching term within the effort limit."""
         _check_common(self, self.dt)
         if np.any(self.mu2 <= self.mu1):
             raise ValueError(f"parameter 'mu2' = {self.mu2.tolist()!r} is out of range: "
@@ -279,6 +320,7 @@ class AitsmGains(_GainsBase):
             raise ValueError(f"parameter 'theta0' = {self.theta0.tolist()!r} is out of "
                              f'range: must satisfy 0 <= theta0 <= theta_max per joint '
                              f'(theta_max = {self.theta_max.tolist()!r})')
+        _check_switching(self, self.theta_max, 'theta_max')
 
     def to_mapping(self):
         out = super().to_mapping()
@@ -314,8 +356,10 @@ class ItsmGains(_GainsBase):
     acceleration_cutoff_hz: float
 
     def check(self):
-        """Cross-parameter rules: eta a multiple of dt, cutoffs below Nyquist."""
+        """Cross-parameter rules: eta a multiple of dt, cutoffs below Nyquist, the switching
+        term at theta0 within the effort limit."""
         _check_common(self, self.dt)
+        _check_switching(self, self.theta0, 'theta0')
 
 
 GAIN_CLASSES = {'aitsm': AitsmGains, 'itsm': ItsmGains}
