@@ -4,6 +4,7 @@ Usage::
 
     python scripts/update_readme.py                         # the parameter table
     python scripts/update_readme.py --results results/results.json   # and the results
+    python scripts/update_readme.py --tuned     # the table of config/*_tuned.yaml
 
 Each generated section sits between two marker comments: in ``README.md`` the controller's
 parameter table and the RMSE table (the paper's Table 1), in ``docs/results.md`` all of the
@@ -28,6 +29,9 @@ PARAMS_MARKERS = ('<!-- controller parameter table: aitsm -->',
                   '<!-- end of controller parameter table -->')
 RESULTS_MARKERS = ('<!-- results table: offline -->', '<!-- end of results table -->')
 RESULTS_DOC_MARKERS = ('<!-- results tables: offline -->', '<!-- end of results tables -->')
+TUNED_MARKERS = ('<!-- tuned gains table -->', '<!-- end of tuned gains table -->')
+#: The gain sets of the README's table of tuned gains, in row order.
+TUNED_SETS = (('aitsm', 'tuned'), ('itsm', 'paper'), ('itsm', 'tuned'))
 
 
 def section(text, markers):
@@ -53,9 +57,24 @@ def results_section(results):
     return '\n'.join(lines[:end]).rstrip('\n') + '\n'
 
 
+def tuned_section():
+    """The README's table of tuned gains: the matrix re-run with config/*_tuned.yaml."""
+    from aitsm_control.tuning.outputs import (
+        COMPARISON_METRICS,
+        comparison_markdown,
+        shipped_comparison,
+    )
+
+    runs = shipped_comparison(REPO / 'config', TUNED_SETS)
+    metrics = [m for m in COMPARISON_METRICS if m[0] != 'maxe_deg']  # MAXE: tune's report.md
+    return comparison_markdown(runs, level=3, sets=TUNED_SETS, metrics=metrics)
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--results', type=Path, help='results.json of a full offline trial')
+    parser.add_argument('--tuned', action='store_true',
+                        help='the table of the tuned params files (re-runs the matrix)')
     args = parser.parse_args(argv)
     text = README.read_text()
     text = replace_section(text, PARAMS_MARKERS, parameter_table_markdown('aitsm'))
@@ -70,6 +89,8 @@ def main(argv=None):
         doc = RESULTS_DOC.read_text()
         RESULTS_DOC.write_text(replace_section(doc, RESULTS_DOC_MARKERS,
                                                results_doc_section(results)))
+    if args.tuned:
+        text = replace_section(text, TUNED_MARKERS, tuned_section())
     README.write_text(text)
 
 

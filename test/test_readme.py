@@ -52,6 +52,14 @@ def test_results_section_matches_a_fresh_offline_trial(tmp_path):
         up.results_doc_section(results), f'docs/results.md {stale}'
 
 
+@pytest.mark.slow
+def test_tuned_gains_table_matches_the_shipped_tuned_files():
+    # The matrix re-run with config/aitsm_tuned.yaml, config/itsm.yaml, config/itsm_tuned.yaml.
+    up = _updater()
+    assert up.section(up.README.read_text(), up.TUNED_MARKERS) == up.tuned_section(), (
+        'README tuned-gains table is stale: python scripts/update_readme.py --tuned')
+
+
 def test_readme_results_table_is_table_1_of_the_results_page():
     # The README shows one table; it must be the results page's Table 1, digit for digit.
     up = _updater()
