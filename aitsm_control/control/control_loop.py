@@ -51,7 +51,7 @@ import numpy as np
 from aitsm_control.control import safety, state_layout, timing
 from aitsm_control.control.joint_state_check import JointStateRejected, JointStateSelector
 from aitsm_control.control.throttle import Throttle
-from aitsm_control.core.laws import DIAGNOSTIC_NAMES
+from aitsm_control.core.laws import DIAGNOSTIC_NAMES, LAW_OK
 
 __all__ = ['WARN_PERIOD_S', 'ControlLoop']
 
@@ -116,6 +116,27 @@ class ControlLoop:
         Plausibility checks of a measurement, run by :meth:`receive` in order after the
         stamp order: ``check(q, stamp_ns) -> None`` to pass it on, or a reason (str) to
         drop it. Default none.
+    plausibility : aitsm_control.control.plausibility.PlausibilityChecker, optional
+        The plausibility of every measurement, run after ``sample_checks``. While it is
+        faulted (``implausible_limit`` drops in a row) every tick commands zero
+        (``FAULT_IMPLAUSIBLE``); when it recovers, the law restarts as after a timeout,
+        but from the torque of the last healthy tick (the drive applied the zeros).
+    reference_plausibility : PlausibilityChecker, optional
+        The same for every reference point the loop samples (usually ``jumps=False``): an
+        implausible point is replaced by the last plausible one (the position it held;
+        at a start, the measured position, with zero velocity and acceleration), and while
+        it is faulted the tick reports ``FAULT_REFERENCE`` (the hold goes on).
+    stamp_tolerance : float [s], optional
+        A measurement stamped further ahead of the receiver's clock (``clock_ns`` of
+        :meth:`receive`) is dropped (:class:`~aitsm_control.control.safety.StampOrder`).
+    holding_max : (n,) array_like [N m], optional
+        The largest holding torque of the arm: a reported effort above it is not taken as
+        the start's seed (:func:`~aitsm_control.control.safety.seed_effort`).
+
+    The law's own health check (``law.status``) is always on: a faulted step commands
+    zero (``FAULT_LAW``, counted in ``law_faults``, logged) and the law is reset at the
+    next tick at that tick's sample, seeded with the last healthy command, the reference
+    going on: a bumpless resume.
 
     Attributes
     ----------
@@ -127,18 +148,22 @@ class ControlLoop:
     state : (len(state_layout.FIELDS), n) ndarray
         The last state row.
     samples_received, stale_ticks, dropped, dropped_stamp_not_increasing,
-    nonfinite_torques, rate_limited_ticks, position_limited_ticks, samples_missed,
+    dropped_stamp_ahead, nonfinite_torques, law_faults, implausible_faults,
+    implausible_references, rate_limited_ticks, position_limited_ticks, samples_missed,
     states_written : int
         Counts since construction: accepted samples; ticks that found no new sample;
-        dropped JointStates (of them: for their stamp); ticks whose torque was not finite;
-        ticks on which the rate limit or a position limit changed the effort; driver
-        samples the law did not step with; state rows written.
+        dropped JointStates (of them: for their stamp not increasing, and for a stamp ahead
+        of the clock); ticks whose torque was not finite; law health faults; faults of the
+        sample plausibility; reference points replaced by a held one; ticks on which the
+        rate limit or a position limit changed the effort; driver samples the law did not
+        step with; state rows written.
     last_compute : float [s]
         Time the law's last step took.
     """
 
     def __init__(self, law, reference, safety_values, *, stamp_time=False, logger=None,
-                 state_out=None, command_out=None, sample_checks=()):
+                 state_out=None, command_out=None, sample_checks=(), plausibility=None,
+                 reference_plausibility=None, stamp_tolerance=None, holding_max=None):
         self.law = law
         self.dt = law.dt
         n = self.n_joints = law.n_joints
@@ -147,7 +172,11 @@ class ControlLoop:
         self.stamp_time = bool(stamp_time)
         self._dt_ns = round(self.dt * 1e9)
         self._log = logging.getLogger(__name__) if logger is None else logger
-        self.sample_checks = tuple(sample_checks)
+        self.plausibility = plausibility
+        self.reference_plausibility = reference_plausibility
+        self.sample_checks = tuple(sample_checks) + (
+            () if plausibility is None else (plausibility,))
+        self.holding_max = None if holding_max is None else np.asarray(holding_max, float)
         self.state = _buffer(state_out, (len(state_layout.FIELDS), n), 'state_out')
         self.command = _buffer(command_out, (n,), 'command_out')
         self._diag_rows = self.state[_DIAG_SLICE]
@@ -164,7 +193,7 @@ class ControlLoop:
         self._install_safety(safety_values)
         timeout = safety_values.state_timeout
         self.watchdog = safety.Watchdog(timeout, recovery_time=timeout)
-        self.stamps = safety.StampOrder()
+        self.stamps = safety.StampOrder(stamp_tolerance)
         self.timing = timing.TickStats(self.dt)
 
         # The newest accepted sample: position, stamp, and the message's arrays (velocity
@@ -178,13 +207,22 @@ class ControlLoop:
         self._reset_requested = False
         self._restart_keeping_reference = False   # after a fault: restart on the same source
         self._staged_gains = self._staged_reference = self._staged_safety = None
+        self._last_good = np.zeros(n)       # the command of the last healthy tick
+        self._law_reset_due = False         # the law faulted: reset it at the next tick
+        self._implausible = False           # the sample plausibility was faulted last tick
+        self._seed_last_good = False        # the next start seeds with self._last_good
+        self._ref_held = np.zeros((3, n))   # the last plausible reference point
 
         self.samples_received = 0
         self._samples_used = 0
         self.stale_ticks = 0
         self.dropped = 0
         self.dropped_stamp_not_increasing = 0
+        self.dropped_stamp_ahead = 0
         self.nonfinite_torques = 0
+        self.law_faults = 0
+        self.implausible_faults = 0
+        self.implausible_references = 0
         self.rate_limited_ticks = 0
         self.position_limited_ticks = 0
         self.states_written = 0
@@ -203,6 +241,9 @@ class ControlLoop:
         self._warn_fault = Throttle(WARN_PERIOD_S)
         self._warn_recover = Throttle(WARN_PERIOD_S)
         self._warn_late = Throttle(WARN_PERIOD_S)
+        self._warn_law = Throttle(WARN_PERIOD_S)
+        self._warn_implausible = Throttle(WARN_PERIOD_S)
+        self._warn_reference = Throttle(WARN_PERIOD_S)
 
         # Compile the law and the limits (or load them from numba's cache) now, not on the
         # first tick.
@@ -315,7 +356,7 @@ class ControlLoop:
             self.watchdog.last_rx = now
 
     # ------------------------------------------------------------------ a measurement
-    def receive(self, names, position, velocity, effort, stamp_ns, now):
+    def receive(self, names, position, velocity, effort, stamp_ns, now, clock_ns=None):
         """A JointState arrived: accept it as the newest sample, or drop it.
 
         In order: the controlled joints must be there, consistent and finite
@@ -334,6 +375,8 @@ class ControlLoop:
             ``header.stamp``.
         now : float [s]
             The watchdog's clock.
+        clock_ns : int [ns], optional
+            The receiver's clock on the stamps' clock (ROS time), for ``stamp_tolerance``.
 
         Returns
         -------
@@ -344,9 +387,13 @@ class ControlLoop:
             q = self.selector.select(names, position, velocity, effort)
         except JointStateRejected as exc:
             return self._drop(str(exc))
-        if not self.stamps.accept(stamp_ns):
-            self.dropped_stamp_not_increasing += 1
+        if not self.stamps.accept(stamp_ns, clock_ns):
             sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+            if self.stamps.reason != 'not later than the last accepted one':
+                self.dropped_stamp_ahead += 1
+                return self._drop(f'stamp {sec}.{nanosec:09d} is {self.stamps.reason}',
+                                  f', {self.dropped_stamp_ahead} of them for a stamp ahead')
+            self.dropped_stamp_not_increasing += 1
             return self._drop(f'stamp {sec}.{nanosec:09d} is not later than the last '
                               'accepted one', f', {self.dropped_stamp_not_increasing} of '
                               'them for their stamp')
@@ -402,9 +449,15 @@ class ControlLoop:
             now_ns = self._stamp_ns
         if running and self._watch(watch_now, late):
             return self._fault_tick(now_ns, period)
+        if running and self._watch_plausibility():
+            return self._fault_tick(now_ns, period, safety.FAULT_IMPLAUSIBLE)
         q = self._q
         if not running or self._reset_requested or self._restart_keeping_reference:
             self._start(q, now_ns, keep_reference=self._restart_keeping_reference)
+        elif self._law_reset_due:
+            # After a law fault: bumpless, at this sample, the reference going on.
+            self._law_reset_due = False
+            self.law.reset(q, self._last_good)
         elif self._activate_due:
             self._activate_due = False
             st = self.state
@@ -415,14 +468,19 @@ class ControlLoop:
         else:
             t = elapsed * 1e-9
         qd, dqd, ddqd = self._reference.sample(t, now_ns)
+        ref_fault = safety.FAULT_NONE
+        if self.reference_plausibility is not None:
+            qd, dqd, ddqd, ref_fault = self._check_reference(qd, dqd, ddqd, t)
         self._count_missed_samples(self._stamp_ns)
         c0 = time.perf_counter()
         tau = self.law.step(q, qd, dqd, ddqd)
         compute = self.last_compute = time.perf_counter() - c0
-        # Law health: a check of the law's state (s, integral, raw torque) belongs here. A
-        # fault found there commands zero (as FAULT_NONFINITE does below) and calls
-        # self._restart_after_fault(): the law resumes bumpless at the next tick.
+        if self.law.status != LAW_OK:
+            return self._law_fault(now_ns, period)
         fault = self._limit(tau, q)
+        if fault == safety.FAULT_NONE:
+            self._last_good[:] = self.command
+            fault = ref_fault
 
         st = self.state
         sec, nanosec = divmod(self._stamp_ns, 1_000_000_000)
@@ -466,9 +524,25 @@ class ControlLoop:
         JointState's ``effort``, or if it has none, the last command (0 before the first).
         """
         tau0 = self.selector.effort(self._names, self._effort)
-        if tau0 is None:
+        if self._seed_last_good:
+            # After an implausibility fault the drive applied our zeros: seed with the
+            # torque of the last healthy tick instead, so the restart is bumpless.
+            tau0 = self._last_good.copy()
+        elif tau0 is None:
             tau0 = self.command
+        else:
+            tau0, reason = safety.seed_effort(tau0, self.law.gains.effort_limit,
+                                              self.holding_max)
+            if reason is not None:
+                self._log.warning(f'start of the law: {reason}')
         self.law.reset(q, tau0)
+        self._law_reset_due = self._seed_last_good = False
+        self._last_good[:] = np.clip(tau0, -self.law.gains.effort_limit,
+                                     self.law.gains.effort_limit)
+        if self.reference_plausibility is not None:
+            self.reference_plausibility.forget()
+            self._ref_held[0] = q
+            self._ref_held[1:] = 0.0
         limit = self.law.gains.effort_limit
         np.clip(tau0, -limit, limit, out=self.command)   # where the rate limit starts
         self._t0_ns = now_ns
@@ -545,8 +619,60 @@ class ControlLoop:
             return False
         return wd.faulted
 
-    def _fault_tick(self, now_ns, period):
-        """Zero effort and the fault state, while joint_states has timed out."""
+    def _watch_plausibility(self):
+        """Whether the sample plausibility is faulted (the tick then commands zero); its
+        recovery restarts the law at this tick, as a timeout's does."""
+        check = self.plausibility
+        if check is None:
+            return False
+        faulted = check.faulted
+        if faulted and not self._implausible:
+            self.implausible_faults += 1
+            if self._warn_implausible.ready():
+                self._log.error(
+                    f'{check.limits.implausible_limit} implausible JointStates in a row '
+                    f'({check.last_reason}): commanding zero effort until plausible ones '
+                    f'are back (fault {self.implausible_faults} since start)')
+        elif self._implausible and not faulted:
+            self._restart_after_fault()
+            self._seed_last_good = True
+            if self._warn_recover.ready():
+                self._log.warning('plausible JointStates back: law restarted at the '
+                                  'measured q, from the torque of the last healthy tick')
+        self._implausible = faulted
+        return faulted
+
+    def _check_reference(self, qd, dqd, ddqd, t):
+        """The reference point of this tick, or the last plausible one held."""
+        check = self.reference_plausibility
+        reason = check.check(qd, t, dqd, ddqd)
+        held = self._ref_held
+        if reason is None:
+            held[0] = qd
+            held[1] = dqd
+            held[2] = ddqd
+        else:
+            self.implausible_references += 1
+            if self._warn_reference.ready():
+                self._log.warning(
+                    f'implausible reference ({reason}): holding the last plausible one '
+                    f'({self.implausible_references} points so far)')
+            held[1:] = 0.0   # hold the position, at rest
+        fault = safety.FAULT_REFERENCE if check.faulted else safety.FAULT_NONE
+        return held[0], held[1], held[2], fault
+
+    def _law_fault(self, now_ns, period):
+        """The law's health check failed: zero this tick, a bumpless reset at the next."""
+        self.law_faults += 1
+        self._law_reset_due = True
+        if self._warn_law.ready():
+            self._log.error(f'law fault ({self.law_faults} so far): {self.law.status_text()}: '
+                            'commanded zero, the law resumes at the next sample')
+        return self._fault_tick(now_ns, period, safety.FAULT_LAW)
+
+    def _fault_tick(self, now_ns, period, fault=safety.FAULT_STATE_TIMEOUT):
+        """Zero effort and the fault state: joint_states has timed out or is implausible,
+        or the law faulted."""
         self.command.fill(0.0)   # also where the rate limit starts after the fault
         st = self.state
         st[_T] = (now_ns - self._t0_ns) * 1e-9
@@ -555,8 +681,8 @@ class ControlLoop:
         st[_PERIOD] = period
         st[_COMPUTE] = 0.0
         st[_LIMITED] = 0.0
-        self._fill_safety_rows(safety.FAULT_STATE_TIMEOUT)
-        return self.command, st, safety.FAULT_STATE_TIMEOUT
+        self._fill_safety_rows(fault)
+        return self.command, st, fault
 
     def _fill_safety_rows(self, fault):
         st = self.state

@@ -4,8 +4,11 @@ What a node between a driver and a 40 N m motor needs besides its control law:
 
 - :class:`Watchdog`: a timeout on an input stream (the controller's ``joint_states``, the
   simulator's commands) as a small state machine ``waiting -> ok -> faulted -> ok``;
-- :class:`StampOrder`: stamps must strictly increase, so a stale or replayed message never
-  reaches the law;
+- :class:`StampOrder`: stamps must increase and not run ahead of the receiver's clock, so
+  a stale or replayed message never reaches the law and one bad stamp never locks out the
+  driver;
+- :func:`seed_effort`: the reported effort the law starts from, unless it cannot be a
+  holding torque;
 - :func:`limit_rate`: an effort rate limit per joint [N m/s], as a per-tick step bound;
 - :func:`position_limited`: joint position limits in the ros2_control ``joint_limits``
   manner (``compute_effort_limits``): at or beyond the lower limit and not moving back,
@@ -38,9 +41,12 @@ from numba import njit
 from aitsm_control.core.schema import PER_JOINT, SCALAR, ParamSpec, by_name
 
 __all__ = [
+    'FAULT_IMPLAUSIBLE',
+    'FAULT_LAW',
     'FAULT_NAMES',
     'FAULT_NONE',
     'FAULT_NONFINITE',
+    'FAULT_REFERENCE',
     'FAULT_STATE_TIMEOUT',
     'SAFETY_PARAMS',
     'DIVERGED_POSITION',
@@ -49,6 +55,8 @@ __all__ = [
     'SAFETY_PARAM_NAMES',
     'TRIPPED',
     'SafetyValues',
+    'STAMP_RELOCK',
+    'STAMP_TOLERANCE_S',
     'StampOrder',
     'Watchdog',
     'check_safety_values',
@@ -57,16 +65,23 @@ __all__ = [
     'limit_rate',
     'position_limited',
     'safe_command',
+    'seed_effort',
 ]
 
 #: Fault codes of the controller's ``fault`` state row.
 FAULT_NONE = 0
 FAULT_STATE_TIMEOUT = 1
 FAULT_NONFINITE = 2
+FAULT_IMPLAUSIBLE = 3
+FAULT_LAW = 4
+FAULT_REFERENCE = 5
 FAULT_NAMES = {
     FAULT_NONE: 'ok',
     FAULT_STATE_TIMEOUT: 'joint_states timeout: commanding zero effort',
     FAULT_NONFINITE: 'non-finite torque from the law: commanded zero this tick',
+    FAULT_IMPLAUSIBLE: 'implausible joint_states: commanding zero effort',
+    FAULT_LAW: 'law state non-finite or absurd: commanded zero this tick, law reset',
+    FAULT_REFERENCE: 'implausible reference: holding the last plausible one',
 }
 
 #: A simulated state beyond these is taken as numerical divergence [rad], [rad/s].
@@ -183,25 +198,144 @@ class Watchdog:
                 f'last check in time{late})')
 
 
+#: Default of how far a stamp may be ahead of the receiver's clock [s]: hosts synchronised
+#: by NTP on one network agree within a few ms; a simulation-time driver is ahead of the
+#: receiver's clock by at most one step.
+STAMP_TOLERANCE_S = 0.05
+#: Default length of a run of increasing stamps behind the last accepted one that is
+#: taken up as the stream (3 samples: 3 ms at 1 kHz, well within state_timeout).
+STAMP_RELOCK = 3
+
+
 class StampOrder:
-    """Stamps of a stream must strictly increase.
+    """Stamps of a stream must increase and must not run ahead of the receiver's clock.
+
+    - With a ``tolerance``, a stamp more than ``tolerance`` [s] ahead of ``now_ns`` (the
+      receiver's clock, on the clock the stamps are on) is refused and not remembered
+      (``ahead``): a message stamped in the future never locks out the stream.
+    - A stamp not later than the last accepted one is refused (``not_later``), except the
+      ``relock``-th of a run of refused stamps that increase among themselves: that run is
+      the stream, behind an outlier that was accepted (a stamp ahead by less than the
+      tolerance) or after a restart of the driver's clock, and it is accepted
+      (``relocks``). A single stray stamp costs at most ``relock - 1`` samples.
 
     :meth:`forget` drops the memory of the last stamp (after a timeout: a restarted driver
-    whose clock starts over, such as a simulation clock, is then accepted).
+    whose clock starts over, such as a simulation clock, is then accepted at once).
+
+    Parameters
+    ----------
+    tolerance : float [s], optional
+        None: no clock check (``now_ns`` is ignored).
+    relock : int, optional
+        >= 1; 1 accepts every stamp that is not ahead (no order check in effect).
+
+    Attributes
+    ----------
+    last : int or None
+        The last accepted stamp [ns].
+    ahead, not_later, relocks : int
+        Stamps refused for each reason, and runs taken up, since construction.
+    reason : str or None
+        Why the last refused stamp was refused.
     """
 
-    def __init__(self):
+    def __init__(self, tolerance=None, relock=STAMP_RELOCK):
+        if tolerance is not None and not (math.isfinite(tolerance) and tolerance >= 0.0):
+            raise ValueError(f'stamp tolerance = {tolerance!r}: must be finite and >= 0 [s]')
+        if isinstance(relock, bool) or not isinstance(relock, int) or relock < 1:
+            raise ValueError(f'stamp relock = {relock!r}: must be an integer >= 1')
+        self.tolerance_ns = None if tolerance is None else round(tolerance * 1e9)
+        self.relock = relock
         self.last = None
+        self.ahead = self.not_later = self.relocks = 0
+        self.reason = None
+        self._run_last = None
+        self._run_len = 0
 
-    def accept(self, stamp_ns):
-        """Whether ``stamp_ns`` is later than the last accepted stamp; if so, remember it."""
-        if self.last is not None and stamp_ns <= self.last:
+    def accept(self, stamp_ns, now_ns=None):
+        """Whether ``stamp_ns`` is accepted; if so, it is the last stamp from now on.
+
+        Parameters
+        ----------
+        stamp_ns : int [ns]
+        now_ns : int [ns], optional
+            The receiver's clock, for the tolerance.
+        """
+        if (self.tolerance_ns is not None and now_ns is not None
+                and stamp_ns - now_ns > self.tolerance_ns):
+            self.ahead += 1
+            self.reason = (f'{(stamp_ns - now_ns) * 1e-9:.6g} s ahead of the clock (tolerance '
+                           f'{self.tolerance_ns * 1e-9:g} s)')
             return False
+        if self.last is not None and stamp_ns <= self.last:
+            if self._run_len and stamp_ns > self._run_last:
+                self._run_len += 1
+            else:
+                self._run_len = 1
+            self._run_last = stamp_ns
+            if self._run_len < self.relock:
+                self.not_later += 1
+                self.reason = 'not later than the last accepted one'
+                return False
+            self.relocks += 1
+        self._run_len = 0
         self.last = stamp_ns
         return True
 
     def forget(self):
         self.last = None
+        self._run_len = 0
+
+
+def seed_effort(effort, effort_limit, holding_max=None):
+    """The torque to start the law's TDE history from, or zero and why.
+
+    The effort a driver reports at take-over is the torque it applies: a holding torque
+    against gravity, which makes the start bumpless (:meth:`reset` of the laws). An effort
+    at or beyond the effort limit, or above the largest holding torque of the arm, is not
+    one (a drive at its limit is not holding an arm at rest; 1000 for 40 N m is wrong
+    units): seeding with it would command that torque at once. Then every joint starts
+    from zero.
+
+    Parameters
+    ----------
+    effort : (n,) array_like [N m] or None
+        The reported effort; None or empty if the driver reports none.
+    effort_limit : (n,) array_like [N m]
+    holding_max : (n,) array_like [N m], optional
+        The largest torque the arm needs to hold itself still in any pose with its
+        heaviest payload (``inf`` or None: no such bound).
+
+    Returns
+    -------
+    tau0 : (n,) ndarray [N m]
+        ``effort``, or zeros.
+    reason : str or None
+        Why the seed is zero (a sentence for the log), None if ``effort`` is the seed.
+    """
+    limit = np.asarray(effort_limit, dtype=float)
+    zero = np.zeros_like(limit)
+    if effort is None or len(effort) == 0:
+        return zero, 'the driver reports no effort: TDE starts from zero torque'
+    tau = np.asarray(effort, dtype=float)
+    if tau.shape != limit.shape:
+        return zero, (f'the reported effort has {tau.size} values for {limit.size} joints: '
+                      'TDE starts from zero torque')
+    if not np.all(np.isfinite(tau)):
+        return zero, (f'the reported effort {tau.tolist()!r} is not finite: TDE starts '
+                      'from zero torque')
+    over = np.abs(tau) >= limit
+    if over.any():
+        return zero, (f'the reported effort {tau.tolist()!r} N m is at or beyond '
+                      f'effort_limit {limit.tolist()!r} (wrong units, or a drive at its '
+                      'limit): TDE starts from zero torque')
+    if holding_max is not None:
+        hold = np.asarray(holding_max, dtype=float)
+        if np.any(np.abs(tau) > hold):
+            return zero, (f'the reported effort {tau.tolist()!r} N m is above the largest '
+                          f'holding torque {hold.tolist()!r}: not a torque that holds the '
+                          'arm still; TDE starts from zero torque')
+    return tau.copy(), None
 
 
 def limit_rate(tau, previous, max_step):
