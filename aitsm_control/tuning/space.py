@@ -512,8 +512,11 @@ class SearchSpace:
 
     def signature(self):
         """A plain description of the space, stored with a study to refuse a changed one."""
+        # The ranges, not only the dimensions: a share samples [0, 1] whatever its range.
         return {'kind': self.kind,
                 'dimensions': [[d.param_name, d.lo, d.hi, d.log] for d in self.dimensions],
+                'ranges': {name: [[r.lo, r.hi if math.isfinite(r.hi) else None, r.log]
+                                  for r in self.ranges[name]] for name in self.searched},
                 'fixed': {k: self.fixed[k] for k in sorted(self.fixed)
                           if k not in self.searched and k in self.specs
                           and self.specs[k].kind != NAMES}}
