@@ -28,6 +28,7 @@ setup(
             'trial = aitsm_control.trials.trial:main',
             'recorder = aitsm_control.nodes.recorder:main',
             'report = aitsm_control.trials.report_cli:main',
+            'tune = aitsm_control.tuning.cli:main',
         ],
     },
 )
