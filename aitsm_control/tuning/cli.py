@@ -284,7 +284,7 @@ def _arms_text(arms, spread):
             'case')
 
 
-def _signature(setup, kind, args):
+def _signature(setup, kind):
     return {
         'space': setup.spaces[kind][0].signature(),
         'scenarios': [s.metadata() for s in setup.specs[kind]],
@@ -399,8 +399,6 @@ def _command_text(argv):
 
 def _write_outputs(args, setup, studies, info_studies, argv_used=()):
     """Pick, write the params files, re-run the matrix, write the report and figures."""
-    import optuna
-
     out = args.out
     reference = evaluate(setup.base['itsm'], setup.specs['itsm'], setup.arms)
     paper_points = {}
@@ -478,7 +476,6 @@ def _write_outputs(args, setup, studies, info_studies, argv_used=()):
                  for (kind, which), runs in runs_by_set.items()],
     }
     (out / 'tune.json').write_text(json.dumps(summary, indent=2, allow_nan=False) + '\n')
-    del optuna
     return written
 
 
@@ -510,7 +507,7 @@ def main(argv=None):
                 kind=kind, study_name=f'{args.study}-{kind}', storage_url=args.storage,
                 out_dir=args.out, base=setup.base[kind], space=space_args, fix=fix_args,
                 specs=setup.specs[kind], arms=[a for a, _ in setup.arms],
-                signature=_signature(setup, kind, args), budget=args.trials,
+                signature=_signature(setup, kind), budget=args.trials,
                 sampler=args.sampler, seed=args.seed,
                 attrs={'paths': {k: str(v) for k, v in setup.paths.items()},
                        'robust': args.robust})
