@@ -186,7 +186,8 @@ def test_a_resumed_study_must_be_the_same_search(tmp_path, capsys):
     journal = (out / 'tune.journal').read_bytes()
     for extra, phrase in [(['--space', 'k3=0.1:1'], 'made with another search space'),
                           (['--period', '30'], 'made with another scenario set'),
-                          (['--robust', '0.1'], 'made with another arm set')]:
+                          (['--robust', '0.1'], 'made with another arm set'),
+                          (['--replicas', '2'], 'made with another replica count')]:
         args = ['--law', 'aitsm', '--trials', '3', '--out', str(out), '--workers', '1',
                 '--no-plots', *SHORT, *extra]
         capsys.readouterr()
@@ -218,6 +219,7 @@ def bad_sim(tmp_path):
     (['--fix', 'effort_limit=[40]'], "parameter 'effort_limit' = [40] has 1 values"),
     (['--space', 'effort_limit=1:40'], 'a safety limit, not a gain'),
     (['--robust', '1.5'], '--robust 1.5: must be in [0, 1)'),
+    (['--replicas', '0'], '--replicas 0: must be at least 1'),
     (['--pick', 'best'], '--pick best: expected one of reference, cells, tracking'),
     (['--period', '25'], 'period(s) 25 s not in the run matrix'),
     (['--sim-params', 'missing.yaml'], 'params file not found: missing.yaml'),

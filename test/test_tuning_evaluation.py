@@ -17,6 +17,7 @@ from aitsm_control.tuning.evaluation import (
     _failure,
     evaluate,
     nudged_spread,
+    replica_params,
     offline_metrics,
     robust_arms,
     scenario_set,
@@ -146,3 +147,23 @@ def test_nudged_gains_move_the_chattering_index_more_than_the_tracking():
     assert not np.all(nudged == np.array(exact.values))  # the nudges did change the run
     again = np.array(nudged_spread('itsm', params, specs, [ARM], rel=1e-10, samples=3))
     np.testing.assert_array_equal(nudged, again)  # seeded
+
+
+def test_replicas_score_the_mean_over_nudged_copies_of_the_gains():
+    params, specs = PARAMS['aitsm'], SHORT['aitsm'][:1]
+    copy = replica_params(params, 'aitsm', 1)
+    factor = copy['k3'][0] / params['k3'][0]
+    assert 0 < abs(factor - 1.0) <= 1e-10
+    for name in ('alpha', 'mu1', 'mu2', 'theta_max', 'm_bar', 'gamma1'):  # one common factor
+        np.testing.assert_allclose(np.divide(copy[name], params[name]), factor, rtol=1e-15)
+    assert copy['eta'] == params['eta'] and copy['effort_limit'] == params['effort_limit']
+    assert replica_params(params, 'aitsm', 0) is params
+    one = evaluate(params, specs, [ARM])
+    other = evaluate(copy, specs, [ARM])
+    both = evaluate(params, specs, [ARM], replicas=2)
+    np.testing.assert_allclose(both.values, np.mean([one.values, other.values], axis=0),
+                               rtol=1e-12)
+    assert [e['replica'] for e in both.runs] == [0, 1]
+    # A gain set on the edge of a rule stays valid in every replica: theta0 = theta_max.
+    edge = dict(params, theta0=list(params['theta_max']))
+    assert not evaluate(edge, specs, [ARM], replicas=3).penalized

@@ -117,6 +117,10 @@ def build_parser():
                    help=f'perturbed arms with --robust (default {DEFAULT_ROBUST_ARMS})')
     p.add_argument('--robust-seed', type=int, default=0, metavar='S',
                    help='seed of the perturbed arms (default 0)')
+    p.add_argument('--replicas', type=int, default=1, metavar='K',
+                   help='score each run on K replicas of the gain set (every gain times one '
+                        'common 1 +- 1e-10) and take the mean: a chattering index that does '
+                        'not hang on the last bits of the gains (default 1)')
     p.add_argument('--workers', type=int, default=None, metavar='N',
                    help=f'processes sharing each study (default: the CPU count, '
                         f'{default_jobs()} here)')
@@ -221,6 +225,8 @@ def _prepare(args):
         raise UsageError(f'--workers {workers}: must be at least 1')
     if not (math.isfinite(args.robust) and 0.0 <= args.robust < 1.0):
         raise UsageError(f'--robust {args.robust:g}: must be in [0, 1)')
+    if args.replicas < 1:
+        raise UsageError(f'--replicas {args.replicas}: must be at least 1')
     if args.robust_arms < 1:
         raise UsageError(f'--robust-arms {args.robust_arms}: must be at least 1')
     if args.run_scale is not None and not (math.isfinite(args.run_scale)
@@ -276,20 +282,28 @@ def _scenario_text(specs):
                      + (f' {s.payload_kg:g} kg' if s.payload_kg else '') for s in specs)
 
 
-def _arms_text(arms, spread):
+def _arms_text(arms, spread, replicas=1):
     if len(arms) == 1:
-        return 'the simulated arm'
-    return (f'the simulated arm and {len(arms) - 1} arms with masses, friction, cable '
-            f'stiffness and motor inertia scaled within +-{100 * spread:g}% (seeded); worst '
-            'case')
+        text = 'the simulated arm'
+    else:
+        text = (f'the simulated arm and {len(arms) - 1} arms with masses, friction, cable '
+                f'stiffness and motor inertia scaled within +-{100 * spread:g}% (seeded); '
+                'worst case')
+    if replicas > 1:
+        text += (f'; each run the mean of {replicas} replicas of the gains (every gain times '
+                 'one common 1 +- 1e-10)')
+    return text
 
 
-def _signature(setup, kind):
-    return {
+def _signature(setup, kind, replicas):
+    signature = {
         'space': setup.spaces[kind][0].signature(),
         'scenarios': [s.metadata() for s in setup.specs[kind]],
         'arms': [a.to_mapping() for a, _ in setup.arms],
     }
+    if replicas > 1:  # a study made before --replicas has none: it had 1
+        signature['replicas'] = replicas
+    return signature
 
 
 # ----------------------------------------------------------------------------- running
@@ -400,11 +414,12 @@ def _command_text(argv):
 def _write_outputs(args, setup, studies, info_studies, argv_used=()):
     """Pick, write the params files, re-run the matrix, write the report and figures."""
     out = args.out
-    reference = evaluate(setup.base['itsm'], setup.specs['itsm'], setup.arms)
+    reference = evaluate(setup.base['itsm'], setup.specs['itsm'], setup.arms,
+                         replicas=args.replicas)
     paper_points = {}
     for kind in CONTROLLER_KINDS:
         ev = reference if kind == 'itsm' else evaluate(setup.base[kind], setup.specs[kind],
-                                                       setup.arms)
+                                                       setup.arms, replicas=args.replicas)
         if not ev.penalized:
             paper_points[kind] = ev.values
     ref_values = None if reference.penalized else reference.values
@@ -430,7 +445,7 @@ def _write_outputs(args, setup, studies, info_studies, argv_used=()):
             kind, trial, reason,
             f'{study.study_name} in {storage_text}, {len(trials)} complete trials, sampler '
             f'{args.sampler}, seed {args.seed}',
-            _scenario_text(setup.specs[kind]), _arms_text(setup.arms, args.robust),
+            _scenario_text(setup.specs[kind]), _arms_text(setup.arms, args.robust, args.replicas),
             ref_values if kind == 'aitsm' else None, _command_text(argv_used))
         path = out / f'{kind}_tuned.yaml'
         outputs.write_params_file(path, params, header)
@@ -455,7 +470,7 @@ def _write_outputs(args, setup, studies, info_studies, argv_used=()):
     info = {
         'studies': info_studies,
         'scenarios': _scenario_text(setup.specs[setup.laws[0]]),
-        'arms': _arms_text(setup.arms, args.robust),
+        'arms': _arms_text(setup.arms, args.robust, args.replicas),
         'space': {kind: setup.spaces[kind][0].describe() for kind in studies},
         'fronts': fronts, 'picks': picks, 'why': why, 'paper_points': paper_points,
         'reference': ref_values, 'runs_by_set': runs_by_set, 'figures': figures,
@@ -507,8 +522,8 @@ def main(argv=None):
                 kind=kind, study_name=f'{args.study}-{kind}', storage_url=args.storage,
                 out_dir=args.out, base=setup.base[kind], space=space_args, fix=fix_args,
                 specs=setup.specs[kind], arms=[a for a, _ in setup.arms],
-                signature=_signature(setup, kind), budget=args.trials,
-                sampler=args.sampler, seed=args.seed,
+                signature=_signature(setup, kind, args.replicas), budget=args.trials,
+                sampler=args.sampler, seed=args.seed, replicas=args.replicas,
                 attrs={'paths': {k: str(v) for k, v in setup.paths.items()},
                        'robust': args.robust})
             studies[kind] = create_or_resume(configs[kind], storage)

@@ -33,6 +33,13 @@ from ..trials.scenarios import select_runs
 PENALTY = 1000.0
 #: Largest share of a run's scored ticks at the effort limit before it counts as failed.
 SATURATION_SHARE = LOST_TRACKING_SATURATION_SHARE
+#: Relative size and count of the nudges of :func:`nudged_spread` and
+#: :func:`replica_params` (see docs/tuning.md).
+NUDGE_REL = 1e-10
+NUDGE_SAMPLES = 4
+#: Parameters a nudge leaves alone: the structure, the safety limit and the filters.
+NUDGE_HELD = ('joint_names', 'eta', 'effort_limit', 'velocity_cutoff_hz',
+              'acceleration_cutoff_hz')
 #: Arm parameters ``--robust`` perturbs; a link's inertia follows its mass.
 ROBUST_FIELDS = ('link_masses', 'coulomb_friction', 'viscous_friction', 'cable_stiffness',
                  'motor_inertia')
@@ -198,7 +205,31 @@ def _failure(spec, metrics):
     return ''
 
 
-def evaluate(params, specs, arms, run_metrics=None):
+def replica_params(params, kind, replica, rel=None):
+    """Replica ``replica`` of a gain set: every gain times one common ``1 + e``.
+
+    Replica 0 is ``params`` itself; replica r >= 1 multiplies every gain of the spec table
+    (but the structural ones and the measurement filters) by ``1 + e``, ``e`` uniform in
+    ``[-rel, rel]`` from ``numpy.random.default_rng(r)``: the same nudge for every
+    candidate. One factor for all gains keeps their ratios, so every rule between them
+    (mu2 > mu1, theta0 <= theta_max) still holds.
+    """
+    if replica == 0:
+        return params
+    from ..core import SPECS
+    from ..core.gains import PER_JOINT, SCALAR
+
+    rel = NUDGE_REL if rel is None else rel
+    factor = 1.0 + rel * np.random.default_rng(replica).uniform(-1.0, 1.0)
+    out = dict(params)
+    for spec in SPECS[kind]:
+        if spec.kind in (PER_JOINT, SCALAR) and spec.name not in NUDGE_HELD:
+            x = np.asarray(params[spec.name], dtype=float) * factor
+            out[spec.name] = x.tolist() if x.ndim else float(x)
+    return out
+
+
+def evaluate(params, specs, arms, run_metrics=None, replicas=1):
     """Score one full parameter mapping over a scenario set and an arm set.
 
     Parameters
@@ -211,6 +242,10 @@ def evaluate(params, specs, arms, run_metrics=None):
         The arm set (:func:`robust_arms`).
     run_metrics : callable, optional
         ``run_metrics(spec, params, arm) -> dict`` (default: the compiled closed loop).
+    replicas : int
+        Score every run on this many replicas of the gain set (:func:`replica_params`)
+        and take the mean over them, per arm: a chattering index that does not hang on the
+        last bits of the gains (docs/tuning.md, "How much of the chattering index is luck").
 
     Returns
     -------
@@ -220,35 +255,41 @@ def evaluate(params, specs, arms, run_metrics=None):
     """
     run_metrics = run_metrics or _run_metrics()
     arms = [a[0] if isinstance(a, tuple) else a for a in arms]
+    kind = specs[0].controller if specs else None
     runs = []
     per_arm = []
     for index, arm in enumerate(arms):
-        rmse, maxe, chat = [], [], []
-        for spec in specs:
-            try:
-                metrics = run_metrics(spec, params, arm)
-            except ValueError as exc:
-                return Evaluation(PENALTY, PENALTY, PENALTY, f'refused: {exc}', runs)
-            failure = _failure(spec, metrics)
-            entry = {'run': spec.name, 'arm': index}
-            for key in ('rmse_deg', 'maxe_deg', 'chattering', 'saturated_fraction'):
-                entry[key] = [float(v) if math.isfinite(v) else None
-                              for v in np.asarray(metrics[key], dtype=float)]
-            runs.append(entry)
-            if failure:
-                where = f' (arm {index})' if index else ''
-                return Evaluation(PENALTY, PENALTY, PENALTY, failure + where, runs)
-            rmse.append(metrics['rmse_deg'])
-            maxe.append(metrics['maxe_deg'])
-            chat.append(metrics['chattering'])
-        per_arm.append((float(np.mean(rmse)), float(np.mean(chat)), float(np.mean(maxe))))
+        per_replica = []
+        for replica in range(replicas):
+            gains = replica_params(params, kind, replica)
+            rmse, maxe, chat = [], [], []
+            for spec in specs:
+                try:
+                    metrics = run_metrics(spec, gains, arm)
+                except ValueError as exc:
+                    return Evaluation(PENALTY, PENALTY, PENALTY, f'refused: {exc}', runs)
+                failure = _failure(spec, metrics)
+                entry = {'run': spec.name, 'arm': index}
+                if replicas > 1:
+                    entry['replica'] = replica
+                for key in ('rmse_deg', 'maxe_deg', 'chattering', 'saturated_fraction'):
+                    entry[key] = [float(v) if math.isfinite(v) else None
+                                  for v in np.asarray(metrics[key], dtype=float)]
+                runs.append(entry)
+                if failure:
+                    where = ', '.join(f'{name} {value}' for name, value in
+                                      (('arm', index), ('replica', replica)) if value)
+                    return Evaluation(PENALTY, PENALTY, PENALTY,
+                                      failure + (f' ({where})' if where else ''), runs)
+                rmse.append(metrics['rmse_deg'])
+                maxe.append(metrics['maxe_deg'])
+                chat.append(metrics['chattering'])
+            per_replica.append((np.mean(rmse), np.mean(chat), np.mean(maxe)))
+        per_arm.append(np.mean(np.array(per_replica), axis=0))
     worst = np.max(np.array(per_arm), axis=0)
     return Evaluation(float(worst[0]), float(worst[1]), float(worst[2]), '', runs)
 
 
-#: Relative size and count of the nudges of :func:`nudged_spread` (see docs/tuning.md).
-NUDGE_REL = 1e-10
-NUDGE_SAMPLES = 4
 
 
 def nudged_spread(kind, params, specs, arms, rel=NUDGE_REL, samples=NUDGE_SAMPLES, seed=0,
@@ -269,9 +310,8 @@ def nudged_spread(kind, params, specs, arms, rel=NUDGE_REL, samples=NUDGE_SAMPLE
     from ..core import SPECS
     from ..core.gains import PER_JOINT, SCALAR
 
-    held = ('joint_names', 'eta', 'effort_limit', 'velocity_cutoff_hz',
-            'acceleration_cutoff_hz')
-    names = [s.name for s in SPECS[kind] if s.kind in (PER_JOINT, SCALAR) and s.name not in held]
+    names = [s.name for s in SPECS[kind] if s.kind in (PER_JOINT, SCALAR)
+             and s.name not in NUDGE_HELD]
     rng = np.random.default_rng(seed)
     out = []
     for _ in range(samples):

@@ -94,24 +94,34 @@ def _run_key(entry):
     return parts[0], parts[-1], entry.get('arm', 0)
 
 
+def _by_cell(runs):
+    """``{(scenario, 'T<period>', arm): (rmse, chattering)}``, means over replicas."""
+    groups = {}
+    for entry in runs:
+        groups.setdefault(_run_key(entry), []).append(entry)
+    return {key: (np.mean([e['rmse_deg'] for e in group], axis=0),
+                  np.mean([e['chattering'] for e in group], axis=0))
+            for key, group in groups.items()}
+
+
 def cell_wins(runs, reference_runs):
     """Joint-cells where a trial beats the reference: ``(both, rmse, chattering, total)``.
 
     ``rmse``: RMSE lower than the reference's; ``chattering``: chattering index no higher;
-    ``both``: both at once. Runs are matched by scenario, period and arm.
+    ``both``: both at once. Runs are matched by scenario, period and arm (replicas: their
+    mean).
     """
-    ref = {_run_key(r): r for r in reference_runs}
+    ref = _by_cell(reference_runs)
     both = rmse = chat = total = 0
-    for entry in runs:
-        other = ref.get(_run_key(entry))
-        if other is None:
+    for key, (r_a, c_a) in _by_cell(runs).items():
+        if key not in ref:
             continue
-        for a, b, c, d in zip(entry['rmse_deg'], other['rmse_deg'], entry['chattering'],
-                              other['chattering'], strict=True):
+        r_b, c_b = ref[key]
+        for a, b, c, d in zip(r_a, r_b, c_a, c_b, strict=True):
             total += 1
-            rmse += a < b
-            chat += c <= d
-            both += a < b and c <= d
+            rmse += bool(a < b)
+            chat += bool(c <= d)
+            both += bool(a < b and c <= d)
     return both, rmse, chat, total
 
 

@@ -47,7 +47,7 @@ HEARTBEAT_GRACE_S = 120
 #: Samplers ``--sampler`` offers.
 SAMPLERS = ('tpe', 'nsga2', 'random')
 #: Study attributes that must match for a study to be resumed.
-SIGNATURE_KEYS = ('space', 'scenarios', 'arms')
+SIGNATURE_KEYS = ('space', 'scenarios', 'arms', 'replicas')
 
 
 class StudyError(ValueError):
@@ -127,6 +127,7 @@ class StudyConfig:
     sampler: str = 'tpe'
     seed: int = 0
     attrs: dict = field(default_factory=dict)
+    replicas: int = 1
 
     def search_space(self):
         return SearchSpace(self.kind, self.base, self.space, self.fix)
@@ -161,7 +162,7 @@ def create_or_resume(config, storage):
         for key in SIGNATURE_KEYS:
             if old.get(key) != config.signature.get(key):
                 what = {'space': 'search space', 'scenarios': 'scenario set',
-                        'arms': 'arm set'}[key]
+                        'arms': 'arm set', 'replicas': 'replica count'}[key]
                 raise StudyError(
                     f'study {config.study_name!r} in this storage was made with another '
                     f'{what}; use another --study name or --out directory, or the options '
@@ -326,7 +327,7 @@ def run_worker(config, worker_index=0, on_trial=None, storage=None):
             state.armed = True
             try:
                 evaluation = evaluate(space.to_params(gains, check=False), config.specs,
-                                      config.arms)
+                                      config.arms, replicas=config.replicas)
             finally:
                 state.armed = False
             trial.set_user_attr('gains', gains)
