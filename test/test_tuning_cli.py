@@ -179,6 +179,29 @@ def test_sigint_keeps_the_trials_writes_the_outputs_and_resumes(tmp_path, worker
         [(t.number, t.values) for t in kept]
 
 
+def test_a_second_tune_on_the_same_out_is_refused(tmp_path, capsys):
+    out = tmp_path / 'tuned'
+    proc = subprocess.Popen([*TUNE, '--law', 'aitsm', '--trials', '200', '--out', str(out),
+                             '--workers', '1', '--no-plots', *SHORT], cwd=REPO_ROOT, env=_env(),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not (out / 'tune.journal').exists() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        time.sleep(1.0)  # the run lock is taken before the journal is first written
+        assert main(['--law', 'aitsm', '--trials', '3', '--out', str(out), '--workers', '1',
+                     '--no-plots', *SHORT]) == 2
+        assert 'another tune is running there' in capsys.readouterr().err
+    finally:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(120)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
 def test_a_resumed_study_must_be_the_same_search(tmp_path, capsys):
     out = tmp_path / 'tuned'
     assert main(['--law', 'aitsm', '--trials', '2', '--out', str(out), '--workers', '1',

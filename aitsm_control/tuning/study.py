@@ -359,6 +359,8 @@ def _worker_process(config, worker_index, status):
         os._exit(130)
     except Exception as exc:  # reported by the parent, which names the worker
         status.put(f'worker {worker_index}: {type(exc).__name__}: {exc}')
+        status.close()
+        status.join_thread()  # the message is in the pipe before the process goes
         os._exit(1)
 
 
