@@ -28,7 +28,9 @@ setup(
             'trial = aitsm_control.trials.trial:main',
             'recorder = aitsm_control.nodes.recorder:main',
             'report = aitsm_control.trials.report_cli:main',
+            'goto = aitsm_control.nodes.goto:main',
             'tune = aitsm_control.tuning.cli:main',
+            'identify = aitsm_control.identification.cli:main',
         ],
     },
 )

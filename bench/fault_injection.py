@@ -253,7 +253,7 @@ def run(out_dir, settle):
                     str(CONFIG / 'simulator.yaml')]
         else:
             argv = ['-m', 'aitsm_control.nodes.controller', *ros, '--params-file',
-                    str(CONFIG / 'aitsm.yaml')]
+                    str(CONFIG / 'aitsm.yaml'), '-p', 'reference:=sinusoid']
         return Proc(f'{kind}{counter[kind]}', argv, domain, logs)
 
     sim, ctl = start('simulator'), start('controller')

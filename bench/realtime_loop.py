@@ -281,7 +281,8 @@ def run(args):
     sim = _start('aitsm_control.nodes.simulator', CONFIG / 'simulator.yaml', domain, namespace,
                  logdir / 'simulator.log', sim_extra, args.env, args.rt_priority)
     ctl = _start('aitsm_control.nodes.controller', CONFIG / f'{args.kind}.yaml', domain,
-                 namespace, logdir / 'controller.log', ctl_extra, args.env, args.rt_priority)
+                 namespace, logdir / 'controller.log', ['-p', 'reference:=sinusoid', *ctl_extra],
+                 args.env, args.rt_priority)
     hog = None
     result = None
     try:

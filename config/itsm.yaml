@@ -13,8 +13,12 @@
                                     # float64_multi_array = controller/commands (ros2_control)
     trigger: timer                  # read-only: timer = the law steps on a rate_hz timer,
                                     # state = once per JointState (lockstep, docs/trials.md)
-    # Built-in reference qd = offset + amplitude sin(2 pi t / period), paper Section IV-B;
-    # replaced by a JointTrajectory on controller/reference until controller/reset
+    reference: hold                 # read-only: hold = hold the first measured position
+                                    # until a JointTrajectory comes on
+                                    # controller/joint_trajectory; sinusoid = the paper's
+                                    # reference below (what `trial` uses)
+    # The paper's reference qd = offset + amplitude sin(2 pi t / period), Section IV-B,
+    # followed with reference: sinusoid
     reference_amplitude: [0.5235987755982988, 0.5235987755982988]  # [rad] 30 deg, assumed
     reference_period: [40.0, 40.0]  # [s] paper: 40, 30 and 20 s
     reference_offset: [0.0, 0.0]    # [rad]

@@ -86,7 +86,8 @@ def run_loop(tmp_path, kind, controller_args=()):
     procs.start('simulator', 'aitsm_control.nodes.simulator',
                 ['--params-file', str(CONFIG / 'simulator.yaml')])
     procs.start('controller', 'aitsm_control.nodes.controller',
-                ['--params-file', str(CONFIG / f'{kind}.yaml'), *controller_args])
+                ['--params-file', str(CONFIG / f'{kind}.yaml'), '-p', 'reference:=sinusoid',
+                 *controller_args])
     try:
         deadline = time.monotonic() + START_TIMEOUT + 3 * RUN_S
         while listener.last_t() < RUN_S and time.monotonic() < deadline:

@@ -141,6 +141,13 @@ class TestRosParams:
         for kind in SPECS:
             assert ros_params.parameter_table_markdown(kind) in doc, kind
 
+    def test_docs_hold_the_trajectory_parameter_table(self):
+        from aitsm_control.core.schema import markdown_table
+        from aitsm_control.nodes.controller_trajectory import TRAJECTORY_PARAMS
+
+        doc = (REPO / 'docs' / 'controller.md').read_text()
+        assert markdown_table(TRAJECTORY_PARAMS) in doc
+
 
 # ============================================================ process-level harness
 
@@ -173,7 +180,7 @@ class ControllerProcess:
         # watchdog (zero effort, law restarted); test_faults.py tests the watchdog.
         self.cmd = [sys.executable, '-m', 'aitsm_control.nodes.controller', '--ros-args',
                     '--params-file', str(CONFIG / params_file), '-r', f'__ns:={namespace}',
-                    '-p', 'state_timeout:=1.0', *extra_args]
+                    '-p', 'state_timeout:=1.0', '-p', 'reference:=sinusoid', *extra_args]
         self._log = open(self.log_path, 'wb')  # noqa: SIM115 - closed in stop()
         self.proc = subprocess.Popen(self.cmd, cwd=REPO, env=env, stdout=self._log,
                                      stderr=subprocess.STDOUT)

@@ -451,7 +451,7 @@ def simulator(domain, ns, log, *args):
 
 def controller(domain, ns, log, *args):
     return Proc('aitsm_control.nodes.controller', domain, ns, log, '--params-file',
-                str(CONFIG / 'aitsm.yaml'), *args)
+                str(CONFIG / 'aitsm.yaml'), '-p', 'reference:=sinusoid', *args)
 
 
 class Listener(BackgroundNode):

@@ -16,12 +16,18 @@ Interface (topic names are relative, ``~/`` is private to the node, e.g. ``/cont
   efforts in ``joint_names`` order);
 - publishes ``~/state`` (std_msgs/Float64MultiArray, see
   :mod:`aitsm_control.control.state_layout`);
-- subscribes ``~/reference`` (trajectory_msgs/JointTrajectory): the first point overrides
-  the built-in sinusoid until ``~/reset``;
+- subscribes ``~/joint_trajectory`` (trajectory_msgs/JointTrajectory): followed as
+  ros2_controllers' joint_trajectory_controller does, from its ``header.stamp`` (0 = now),
+  sampled to second order each tick; a bad one is refused whole with its reason
+  (:mod:`aitsm_control.nodes.controller_trajectory`, docs/controller.md "Trajectories");
+- subscribes ``~/reference`` (trajectory_msgs/JointTrajectory): the first point is a fixed
+  set-point until ``~/reset``;
 - serves ``~/reset`` (std_srvs/Trigger).
 
 Nothing is published before the first valid JointState; the law is reset at that q (and
-the effort it reports, for a bumpless start) and the reference time starts at 0 then.
+the effort it reports, for a bumpless start) and the reference time starts at 0 then. Until
+a trajectory comes the arm holds that position (``reference: hold``, the default) or follows
+the paper's sinusoid (``reference: sinusoid``, what the trials use).
 Gains are live-tunable with ``ros2 param set``; a change is validated by the core as a
 whole and swapped in at the start of the next tick.
 """
@@ -45,10 +51,11 @@ from trajectory_msgs.msg import JointTrajectory
 from aitsm_control.control import safety, state_layout
 from aitsm_control.control.control_loop import WARN_PERIOD_S, ControlLoop
 from aitsm_control.control.joint_state_check import JointStateRejected, trajectory_point
-from aitsm_control.control.reference_sources import SetPoint, SinusoidSource
+from aitsm_control.control.reference_sources import HoldSource, SetPoint, SinusoidSource
 from aitsm_control.control.throttle import Throttle
 from aitsm_control.nodes.controller_diagnostics import ControllerDiagnostics
 from aitsm_control.nodes.controller_parameters import ControllerParameters
+from aitsm_control.nodes.controller_trajectory import TrajectoryInput
 from aitsm_control.ros import spinning
 from aitsm_control.ros.qos import overriding_options, publisher_qos, reference_qos, state_qos
 
@@ -141,23 +148,31 @@ class ControllerNode(Node):
             for label, size, stride in state_layout.layout_dims(names)]
 
         # The loop writes the command and the state row straight into the messages' memory.
-        self.loop = ControlLoop(params.law, SinusoidSource(params.sinusoid),
+        builtin = (HoldSource(n) if params.reference_kind == 'hold'
+                   else SinusoidSource(params.sinusoid))
+        self.loop = ControlLoop(params.law, builtin,
                                 params.safety_values, stamp_time=self._stamp_time,
                                 logger=self.get_logger(), state_out=state_view,
                                 command_out=cmd_view)
-        params.attach(self.loop)
+        self.trajectory = TrajectoryInput(self.loop, self.get_logger(), params.velocity_limit)
+        self._error_row = state_view[state_layout.FIELD_INDEX['e']]
+        params.attach(self.loop, self.trajectory)
         self._watchdog_on_sim_time = None   # which clock the watchdog runs on: _watch_now
         self._sample_stamp = None           # header.stamp of the newest accepted JointState
         self._last_tick = None              # time.perf_counter() at the last tick's start
         self._commands_sent = 0
         self._warn_reference = Throttle(WARN_PERIOD_S)
-        self.diagnostics = ControllerDiagnostics(self, self.loop, self._watch_now,
-                                                 self.executor_kind)
+        self.diagnostics = ControllerDiagnostics(
+            self, self.loop, self._watch_now, self.executor_kind,
+            extra=(self._trajectory_status,))
 
         self.create_subscription(JointState, 'joint_states', self._on_joint_state, state_qos(),
                                  qos_overriding_options=qos_opts())
         self.create_subscription(JointTrajectory, '~/reference', self._on_reference,
                                  reference_qos(), qos_overriding_options=qos_opts())
+        self.create_subscription(JointTrajectory, '~/joint_trajectory',
+                                 self.trajectory.on_message, reference_qos(),
+                                 qos_overriding_options=qos_opts())
         self.create_service(Trigger, '~/reset', self._on_reset)
         self._timer = self.create_timer(self.loop.dt, self._on_timer)
         if self._stamp_time:
@@ -209,6 +224,18 @@ class ControllerNode(Node):
         """
         return 0 if self._stamp_time else self.get_clock().now().nanoseconds
 
+    def _trajectory_status(self):
+        """Diagnostics provider: the trajectory interface (``<node>: trajectory``)."""
+        return self.trajectory.status(self._trajectory_now_ns(), self.get_name(),
+                                      self.get_fully_qualified_name())
+
+    def _trajectory_now_ns(self):
+        """The loop's clock between ticks: the node clock, or the newest sample's stamp."""
+        if not self._stamp_time:
+            return self.get_clock().now().nanoseconds
+        stamp = self._sample_stamp
+        return 0 if stamp is None else stamp.sec * 1_000_000_000 + stamp.nanosec
+
     # ------------------------------------------------------------------ callbacks
     def _on_joint_state(self, msg):
         stamp = msg.header.stamp
@@ -250,13 +277,16 @@ class ControllerNode(Node):
         start = time.perf_counter()
         period = 0.0 if self._last_tick is None else start - self._last_tick
         self._last_tick = start
-        out = self.loop.tick(self._loop_now_ns(), self._watch_now(), period)
+        now_ns = self._loop_now_ns()
+        out = self.loop.tick(now_ns, self._watch_now(), period)
         if out is None:
             return  # nothing is published before the first valid JointState
         if out[2] == safety.FAULT_STATE_TIMEOUT:
             self._publish(self.get_clock().now().to_msg())
             return
         self._publish(self._sample_stamp)  # the stamp of the JointState it was computed from
+        self.trajectory.after_tick(now_ns if not self._stamp_time
+                                   else self._trajectory_now_ns(), self._error_row)
         self.loop.timing.record_work(self.loop.last_compute, time.perf_counter() - start)
 
     def _on_watch_timer(self):

@@ -143,10 +143,13 @@ class ControllerDiagnostics:
         ``() -> float``: the watchdog's clock [s].
     executor : str
         The ``executor`` parameter.
+    extra : sequence of callables, optional
+        More providers (``() -> DiagnosticStatus``), reported after timing and safety.
     """
 
-    def __init__(self, node, loop, watch_now, executor):
+    def __init__(self, node, loop, watch_now, executor, extra=()):
         self._node = node
+        self._extra = tuple(extra)
         self._loop = loop
         self._watch_now = watch_now
         self._executor = executor
@@ -167,7 +170,7 @@ class ControllerDiagnostics:
 
     def providers(self):
         """What ``diagnostics`` reports, in order: callables returning a DiagnosticStatus."""
-        return (self.timing, self.safety)
+        return (self.timing, self.safety) + self._extra
 
     def publish(self):
         """One DiagnosticArray from every provider."""

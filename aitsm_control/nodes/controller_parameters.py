@@ -21,6 +21,7 @@ from aitsm_control.control import safety
 from aitsm_control.control.reference_sources import SinusoidSource
 from aitsm_control.core import SPECS, make_controller, make_gains
 from aitsm_control.core.schema import SCALAR, STRING, ParamSpec
+from aitsm_control.nodes.controller_trajectory import TRAJECTORY_PARAMS
 from aitsm_control.ros import spinning
 from aitsm_control.ros.parameters import (
     NODE_PARAM_BY_NAME,
@@ -90,9 +91,14 @@ class ControllerParameters:
     loop_spin : float [s]
         ``loop_spin_us`` in seconds.
     law, sinusoid, safety_values
-        Built from the start-up values: the law, the built-in reference
+        Built from the start-up values: the law, the paper's sinusoid
         (:class:`~aitsm_control.core.SinusoidReference`) and the
         :class:`~aitsm_control.control.safety.SafetyValues`, for the loop.
+    reference_kind : {'hold', 'sinusoid'}
+        The ``reference`` parameter: the loop's built-in reference.
+    velocity_limit : (n,) ndarray [rad/s]
+        ``velocity_limit`` at start-up (``inf`` = none); live changes go to the
+        :class:`~aitsm_control.nodes.controller_trajectory.TrajectoryInput` of :meth:`attach`.
     """
 
     def __init__(self, node, params_file_given=False):
@@ -115,6 +121,12 @@ class ControllerParameters:
         # Watchdog and limits (docs/safety.md), live.
         declare_parameters(node, safety.SAFETY_PARAMS, n)
         self._declare_timing(dt)
+        # The reference before any trajectory, and the trajectory interface's limit.
+        declared = declare_parameters(node, TRAJECTORY_PARAMS, n)
+        parsed = {spec.name: spec.parse(declared[spec.name], n) for spec in TRAJECTORY_PARAMS}
+        self.reference_kind = parsed['reference']
+        self.velocity_limit = parsed['velocity_limit']
+        self._trajectory_input = None
 
         self._gain_names = tuple(s.name for s in specs)
         self._tunable = frozenset(name for name in self._gain_names + REFERENCE_PARAMS
@@ -159,10 +171,11 @@ class ControllerParameters:
         return values
 
     # ------------------------------------------------------------------ live changes
-    def attach(self, loop):
-        """Send live changes to ``loop`` from now on; warn about overrides that apply to
-        nothing here."""
+    def attach(self, loop, trajectory_input=None):
+        """Send live changes to ``loop`` (and ``velocity_limit`` to ``trajectory_input``)
+        from now on; warn about overrides that apply to nothing here."""
         self._loop = loop
+        self._trajectory_input = trajectory_input
         node = self._node
         node.add_pre_set_parameters_callback(self.coerce)
         node.add_on_set_parameters_callback(self.on_set)
@@ -190,6 +203,13 @@ class ControllerParameters:
                                                      self.dt)
             except (ValueError, TypeError) as exc:
                 return SetParametersResult(successful=False, reason=str(exc))
+        limit = None
+        for p in parameters:
+            if p.name == 'velocity_limit':
+                try:
+                    limit = TRAJECTORY_PARAMS[1].parse(python_value(p.value), self.n_joints)
+                except (ValueError, TypeError) as exc:
+                    return SetParametersResult(successful=False, reason=str(exc))
         ours = [p for p in parameters if p.name in self._tunable]
         gains = reference = None
         if ours:
@@ -197,11 +217,17 @@ class ControllerParameters:
             values.update(parameter_mapping(ours))
             try:
                 gains = make_gains(self.kind, values, self.dt)
-                reference = SinusoidSource(make_reference(values, self.n_joints))
+                sinusoid = make_reference(values, self.n_joints)
+                if self.reference_kind == 'sinusoid':
+                    # With 'hold' the sinusoid's parameters are checked but not followed.
+                    reference = SinusoidSource(sinusoid)
             except (ValueError, TypeError) as exc:
                 return SetParametersResult(successful=False, reason=str(exc))
         self._loop.stage(gains=gains, reference=reference, safety_values=checked)
-        for changed in (mine, ours):
+        if limit is not None and self._trajectory_input is not None:
+            # Read by the subscription callback only, in the same thread: no tick sees it.
+            self._trajectory_input.velocity_limit = limit
+        for changed in (mine, ours, [p for p in parameters if p.name == 'velocity_limit']):
             if changed:
                 self._node.get_logger().info(
                     'set ' + ', '.join(f'{p.name}={python_value(p.value)!r}' for p in changed)

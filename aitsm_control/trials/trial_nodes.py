@@ -116,7 +116,8 @@ def node_arguments(spec, mode, namespace, sim_params, controller_params, bag_dir
     offset = _list(np.radians(spec.offset_deg))
     sim = ['--params-file', str(sim_params), '-p', f'payload_kg:={spec.payload_kg!r}',
            '-p', 'start_subscribers:=1', '-p', 'start_topic:=controller/state']
-    ctl = ['--params-file', str(controller_params), '-p', f'reference_period:={period}',
+    ctl = ['--params-file', str(controller_params), '-p', 'reference:=sinusoid',
+           '-p', f'reference_period:={period}',
            '-p', f'reference_amplitude:={amplitude}', '-p', f'reference_offset:={offset}']
     ns = namespace.rstrip('/')
     # Publisher histories deep enough for the whole run: the recorder may fall behind (it
