@@ -130,13 +130,25 @@ def test_an_offline_excitation_trial_bag_in_sqlite3_too_identifies_the_arm(tmp_p
                                    rtol=0.02)
 
 
-def test_the_excitation_trial_is_offline_only_for_now(tmp_path, capsys):
-    with pytest.raises(SystemExit) as exit_info:
-        trial_main(['--mode', 'lockstep', '--scenario', 'excitation', '--out',
-                    str(tmp_path / 'x')])
-    assert exit_info.value.code == 2
-    assert 'only --mode offline' in capsys.readouterr().err
-    assert not (tmp_path / 'x').exists()
+@pytest.mark.slow
+def test_an_excitation_through_the_nodes_and_the_trajectory_interface(tmp_path, domain):
+    # trial --mode lockstep --scenario excitation: the real simulator, controller (holding
+    # its pose) and recorder, and goto sending the points on ~/joint_trajectory.
+    out = tmp_path / 'ls'
+    proc = subprocess.run([sys.executable, '-m', 'aitsm_control.trials.trial', '--mode',
+                           'lockstep', '--scenario', 'excitation', '--controller', 'aitsm',
+                           '--excitation-duration', '15', '--no-plots', '--out', str(out)],
+                          cwd=REPO, capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    goto_log = (out / 'logs' / 'excitation_aitsm' / 'goto.log').read_text()
+    assert 'sent 1500 point(s) over 15 s' in goto_log
+    bag = out / 'bags' / 'excitation_aitsm'
+    assert (out / 'excitation_points.yaml').is_file()
+    assert main([str(bag), '--out', str(tmp_path / 'id'), '--no-plots']) == 0
+    found = load_simulator_params(tmp_path / 'id' / 'simulator_identified.yaml')
+    shipped = load_simulator_params(find_config_file('simulator.yaml'))
+    np.testing.assert_allclose(base_parameters(found), base_parameters(shipped), rtol=0.02)
+    assert 'of rest at the start' in (tmp_path / 'id' / 'report.md').read_text()
 
 
 @pytest.mark.slow

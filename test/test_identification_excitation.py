@@ -161,3 +161,23 @@ def test_an_offline_closed_loop_runs_it_as_a_reference():
     assert np.all(np.sqrt(np.mean(error ** 2, axis=0)) < 0.25 * motion)
     assert np.ptp(np.degrees(s['q']), axis=0).min() > 20.0   # and it moved both joints
     assert record.meta['excitation']['kind'] == 'fourier_excitation'
+
+
+def test_the_points_file_runs_through_goto_and_the_controllers_trajectory_rules(ref, tmp_path):
+    # goto --file reads it, the controller's own validation takes it, and the trajectory it
+    # follows (quintic between points, from the start pose at rest) is the multi-sine.
+    from aitsm_control.control.trajectory import validate_trajectory
+    from aitsm_control.nodes.goto import load_points_file
+
+    path = trajectory_points(ref, 0.01, joint_names=('joint1', 'joint2')).write_points_file(
+        tmp_path / 'excitation_points.yaml')
+    loaded = load_points_file(path)
+    assert loaded['joint_names'] == ['joint1', 'joint2'] and loaded['time_from_start'][0] > 0
+    trajectory = validate_trajectory(('joint1', 'joint2'), loaded['joint_names'],
+                                     loaded['time_from_start'], loaded['positions'],
+                                     loaded['velocities'], loaded['accelerations'],
+                                     velocity_limit=(1.5, 2.5))
+    active = trajectory.activate(0, 0, np.array(START))
+    t = np.linspace(0.0, ref.duration_s, 3001)
+    followed = np.array([active.sample(int(round(x * 1e9)))[0] for x in t])
+    np.testing.assert_allclose(followed, ref.sample(t)[0], atol=1e-7)

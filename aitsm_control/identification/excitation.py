@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -436,6 +437,36 @@ class TrajectoryPoints:
 
     def __len__(self):
         return int(self.time_from_start.shape[0])
+
+    def write_points_file(self, path):
+        """Write the points as a ``goto --file`` points file (YAML, radians).
+
+        The controller's trajectory interface then follows them, quintic between points
+        (``goto --file PATH``, docs/controller.md). The point at ``time_from_start = 0``
+        is left out: it is the start pose, where the arm already is.
+
+        Parameters
+        ----------
+        path : str or Path
+
+        Returns
+        -------
+        Path
+        """
+        import yaml
+
+        points = [{'time': float(t), 'positions': q.tolist(), 'velocities': v.tolist(),
+                   'accelerations': a.tolist()}
+                  for t, q, v, a in zip(self.time_from_start, self.positions, self.velocities,
+                                        self.accelerations, strict=True) if t > 0.0]
+        data = {'joint_names': list(self.joint_names) or None, 'degrees': False,
+                'points': points}
+        if data['joint_names'] is None:
+            del data['joint_names']
+        path = Path(path)
+        path.write_text(yaml.safe_dump(data, default_flow_style=None, sort_keys=False,
+                                       width=1000))
+        return path
 
 
 def trajectory_points(reference, spacing_s=0.01, duration_s=None, joint_names=()):

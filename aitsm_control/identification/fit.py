@@ -293,6 +293,39 @@ def prepare_segments(segments, dt, arm, options):
     return Prepared(*cat, dt=dt)
 
 
+#: Rest kept before the first and after the last motion of a segment [s].
+REST_KEPT_S = 1.0
+
+
+def trim_rest(segments, dt, speed, notes):
+    """The segments without the rest at their start and end (a recording often has some).
+
+    A sample moves when some joint's position changes faster than ``speed`` over 50 ms;
+    ``REST_KEPT_S`` of rest is kept on either side, for the filters. A segment that never
+    moves is kept whole (the fit then says there is too little motion).
+    """
+    out = []
+    lag = max(1, int(round(0.05 / dt)))
+    keep = int(round(REST_KEPT_S / dt))
+    for seg in segments:
+        n = len(seg)
+        if n <= 2 * lag:
+            out.append(seg)
+            continue
+        rate = np.max(np.abs(seg.q[lag:] - seg.q[:-lag]), axis=1) / (lag * dt)
+        moving = np.flatnonzero(rate > speed)
+        if moving.size == 0:
+            out.append(seg)
+            continue
+        start = max(0, int(moving[0]) - keep)
+        stop = min(n, int(moving[-1]) + lag + keep)
+        if start > 0 or stop < n:
+            notes.append(f'{seg.source}: {start * dt:.1f} s of rest at the start and '
+                         f'{(n - stop) * dt:.1f} s at the end left out')
+        out.append(seg.part(start, stop))
+    return out
+
+
 def split_validation(data: JointData, fraction):
     """The segments for the fit and the held-out end of the data for validation.
 
@@ -959,9 +992,13 @@ def identify(data, init, fixed=(), options=FitOptions(), validation=None, progre
     if any(init.disturbance_amplitude):
         warnings.append('the arm file has a sinusoidal disturbance; its phase is unknown in '
                         'recorded data, so the fit leaves it out')
+    data = dataclasses.replace(data, segments=trim_rest(data.segments, data.dt,
+                                                        options.low_speed_rad_s, data.notes))
     if validation is None:
         fit_segments, val_segments = split_validation(data, options.validation_fraction)
     else:
+        validation = dataclasses.replace(validation, segments=trim_rest(
+            validation.segments, validation.dt, options.low_speed_rad_s, validation.notes))
         fit_segments, val_segments = data.segments, validation.segments
     t0 = time.perf_counter()
     say('filtering and differentiating')

@@ -16,8 +16,10 @@ by default all of it.
 ``identify``: each law tracks a band-limited multi-sine from the arm's start pose
 (:mod:`aitsm_control.identification.excitation`; length and band from
 ``--excitation-duration`` and ``--excitation-band``), and the run's joint_states go into
-``DIR/bags/excitation_<law>``, as the simulator would publish them. Offline only for now:
-the controller node follows only its built-in sinusoid.
+``DIR/bags/excitation_<law>``, offline as the simulator would publish them; through the
+nodes (lockstep, realtime) the controller holds its start pose and ``goto --file`` sends
+the motion on its trajectory interface, as on a robot. ``DIR/excitation_points.yaml`` is
+the motion as a points file.
 
 - ``--mode offline`` simulates the arm in this process (and ``--jobs`` worker processes), no
   ROS involved.
@@ -221,7 +223,7 @@ def build_parser():
     parser.add_argument('--scenario', action='append', metavar='NAME',
                         help=f'scenario(s): {", ".join(SCENARIOS)}; repeatable or comma list '
                              f'(default both); {EXCITATION_SCENARIO}: a multi-sine for '
-                             'identify, recorded as a bag (offline only)')
+                             'identify, recorded as a bag')
     parser.add_argument('--excitation-duration', type=float, default=60.0, metavar='S',
                         help='length of the excitation [s] (default 60)')
     parser.add_argument('--excitation-band', default='0.1,2', metavar='LOW,HIGH',
@@ -400,14 +402,21 @@ def main(argv=None):
             )
 
             record = args.record or ('state' if args.mode == 'lockstep' else 'all')
+            matrix = [s for s in specs if s.scenario != EXCITATION_SCENARIO]
             records = run_matrix_nodes(
-                specs, args.mode, paths['simulator'], {k: paths[k] for k in kinds}, args.out,
+                matrix, args.mode, paths['simulator'], {k: paths[k] for k in kinds}, args.out,
                 arm_params.control_dt, jobs=jobs, on_done=on_done, on_progress=on_progress,
-                topics=STATE_RECORD_TOPICS if record == 'state' else TRIAL_RECORD_TOPICS)
+                topics=STATE_RECORD_TOPICS if record == 'state' else TRIAL_RECORD_TOPICS
+            ) if matrix else []
         if args.excitation:
-            from aitsm_control.identification.trial_runs import write_excitation_bags
+            from aitsm_control.identification import trial_runs
 
-            write_excitation_bags(records, arm_params, args.out)
+            if args.mode == 'offline':
+                trial_runs.write_excitation_bags(records, arm_params, args.out)
+            else:  # through the controller's trajectory interface, with goto
+                records += trial_runs.run_excitation_nodes(
+                    specs, args.mode, paths['simulator'], {k: paths[k] for k in kinds},
+                    args.out, arm_params.control_dt, on_done=on_done)
     except (ValueError, RuntimeError) as exc:  # NodeRunError and BagRunError among them
         close()
         print(f'{parser.prog}: error: {exc}', file=sys.stderr)
