@@ -148,6 +148,14 @@ class TestRosParams:
         doc = (REPO / 'docs' / 'controller.md').read_text()
         assert markdown_table(TRAJECTORY_PARAMS) in doc
 
+    def test_docs_hold_the_input_check_parameter_table(self):
+        from aitsm_control.control.plausibility import PLAUSIBILITY_PARAMS
+        from aitsm_control.core.schema import markdown_table
+        from aitsm_control.nodes.controller_parameters import INPUT_PARAMS
+
+        doc = (REPO / 'docs' / 'safety.md').read_text()
+        assert markdown_table(PLAUSIBILITY_PARAMS + INPUT_PARAMS) in doc
+
 
 # ============================================================ process-level harness
 
@@ -454,7 +462,7 @@ class TestRunningController:
         ('gamma1', 1.5, 'Parameter gamma1 out of range Min: 0.0, Max: 1.0'),  # rclpy's range
         ('gamma1', 1.0, "parameter 'gamma1' = 1.0 is out of range: must be in (0, 1)"),
         ('k1', [0.3], "parameter 'k1' = [0.3] has 1 values, expected 2 (one per joint)"),
-        ('k1', [0.3, -0.1], "'k1' = [0.3, -0.1] is out of range: each value must be > 0"),
+        ('k1', [0.3, -0.1], "'k1' = [0.3, -0.1] is out of range: each value must be in (0, 10]"),
         ('mu2', [4.0, 12.0], 'must satisfy mu2 > mu1 > 0 per joint'),
         ('theta0', [0.3, 0.0], 'must satisfy 0 <= theta0 <= theta_max per joint'),
         ('velocity_cutoff_hz', 600.0, 'below the Nyquist frequency 500 Hz'),
@@ -574,7 +582,7 @@ class TestRunningController:
                             'reference_period', 'effort_limit'])
         assert d['k1'].type == ParameterType.PARAMETER_DOUBLE_ARRAY
         assert '[1/s]' in d['k1'].description and 'paper: [0.2, 0.4]' in d['k1'].description
-        assert d['k1'].additional_constraints == '2 values (one per joint), each in > 0'
+        assert d['k1'].additional_constraints == '2 values (one per joint), each in (0, 10]'
         assert not d['k1'].read_only
         (rng,) = d['gamma1'].floating_point_range
         assert (rng.from_value, rng.to_value) == (0.0, 1.0)

@@ -45,6 +45,9 @@ JOINTS = ['joint1', 'joint2']
 #: final-position check is made with the tuned ones; `bench/trajectory_tracking.py` measures
 #: both laws with both gain sets.
 CONTROLLER_CONFIG = os.environ.get('TRAJECTORY_TEST_CONFIG', 'aitsm_tuned.yaml')
+#: Longest wait for one step of a test [s, wall]: lockstep time runs as fast as the two
+#: processes step, which on a loaded machine can be many times slower than real time.
+WAIT_S = 180.0
 #: The final position is judged over this window after the end time [s].
 SETTLE_WINDOW_S = (0.5, 1.0)
 
@@ -124,6 +127,7 @@ def arm(tmp_path_factory):
     # tests check (the reference, the tracking) is on that clock.
     procs.start('simulator', 'aitsm_control.nodes.simulator',
                 ['--params-file', str(CONFIG / 'simulator.yaml'), '-p', 'lockstep:=true',
+                 '-p', 'lockstep_timeout_s:=10.0',
                  '-p', 'start_subscribers:=1', '-p', 'start_topic:=controller/state'])
     procs.start('controller', 'aitsm_control.nodes.controller',
                 ['--params-file', str(CONFIG / CONTROLLER_CONFIG),
@@ -150,7 +154,7 @@ def controller_log(arm):
 
 def test_holds_its_start_pose_with_no_trajectory(arm):
     probe = arm['probe']
-    probe.wait(lambda: probe.t() >= 2.0, 30.0, '2 s of holding')
+    probe.wait(lambda: probe.t() >= 2.0, WAIT_S, '2 s of holding')
     q = probe.rows(0.0, 'q')
     qd = probe.rows(0.0, 'qd')
     dqd = probe.rows(0.0, 'dqd')
@@ -164,7 +168,8 @@ def test_holds_its_start_pose_with_no_trajectory(arm):
 
 
 def _follow(probe, t_from, duration):
-    probe.wait(lambda: probe.t() >= t_from + duration, 30.0 + duration, 'the trajectory')
+    probe.wait(lambda: probe.t() >= t_from + duration, WAIT_S + 30.0 * duration,
+               'the trajectory')
 
 
 def test_a_three_point_quintic_trajectory_is_followed_to_its_end(arm):
@@ -189,7 +194,7 @@ def test_a_three_point_quintic_trajectory_is_followed_to_its_end(arm):
     np.testing.assert_allclose(qd_end, np.broadcast_to(targets[-1], qd_end.shape), rtol=0,
                                atol=1e-12)
     # The diagnostics report the finished trajectory and its largest error.
-    probe.wait(lambda: probe.diagnostics.get('trajectory_active') == 'false', 5.0,
+    probe.wait(lambda: probe.diagnostics.get('trajectory_active') == 'false', WAIT_S,
                'diagnostics of the finished trajectory')
     worst = [float(v) for v in probe.diagnostics['last_trajectory_max_error_deg'].split(',')]
     assert max(worst) < 5.0, worst
@@ -200,7 +205,7 @@ def test_a_replacement_mid_way_changes_course_without_a_jump(arm):
     t_sent = probe.t()
     zeros = np.zeros((1, 2))
     probe.send([3.0], np.radians([[-20.0, 10.0]]), velocities=zeros, accelerations=zeros)
-    probe.wait(lambda: probe.t() >= t_sent + 1.5, 30.0, 'half of the first trajectory')
+    probe.wait(lambda: probe.t() >= t_sent + 1.5, WAIT_S, 'half of the first trajectory')
     t_second = probe.t()
     probe.send([1.5], np.radians([[0.0, -10.0]]), velocities=zeros, accelerations=zeros)
     _follow(probe, t_second, 2.0)
@@ -244,17 +249,17 @@ def test_a_bad_trajectory_is_refused_and_the_motion_goes_on(arm, what, change, r
     t_sent = probe.t()
     zeros = np.zeros((1, 2))
     probe.send([2.0], [target], velocities=zeros, accelerations=zeros)
-    probe.wait(lambda: np.all(np.abs(probe.states[-1]['qd'] - start) > np.radians(1.0)), 30.0,
-               'the motion to start')
+    probe.wait(lambda: np.all(np.abs(probe.states[-1]['qd'] - start) > np.radians(1.0)),
+               WAIT_S, 'the motion to start')
     before = int(probe.diagnostics.get('trajectories_rejected', 0))
     kwargs = dict(times=[1.0], positions=[[0.1, 0.1]], names=JOINTS)
     kwargs.update(change)
     probe.send(kwargs.pop('times'), kwargs.pop('positions'), **kwargs)
-    probe.wait(lambda: int(probe.diagnostics.get('trajectories_rejected', 0)) > before, 5.0,
-               f'the refusal of {what}')
+    probe.wait(lambda: int(probe.diagnostics.get('trajectories_rejected', 0)) > before,
+               WAIT_S, f'the refusal of {what}')
     assert reason in probe.diagnostics['last_trajectory_rejection'], probe.diagnostics
     assert 'refused a JointTrajectory' in controller_log(arm)
-    probe.wait(lambda: np.all(probe.states[-1]['qd'] == target), 30.0, 'the motion to end')
+    probe.wait(lambda: np.all(probe.states[-1]['qd'] == target), WAIT_S, 'the motion to end')
     # The motion went from its start to its target and nowhere else.
     qd = np.array([s['qd'] for s in list(probe.states) if s['t'][0] >= t_sent])
     lo, hi = np.minimum(start, target), np.maximum(start, target)
@@ -263,11 +268,18 @@ def test_a_bad_trajectory_is_refused_and_the_motion_goes_on(arm, what, change, r
 
 def test_goto_moves_the_arm_and_reports_the_final_error(arm):
     env_cmd = [sys.executable, '-m', 'aitsm_control.nodes.goto', '--deg', '12', '-6',
-               '--duration', '1.5', '--ros-args', '-r', f'__ns:={arm["namespace"]}']
-    import os
+               '--duration', '1.5', '--wait', '60', '--ros-args',
+               '-r', f'__ns:={arm["namespace"]}']
     env = dict(os.environ, ROS_DOMAIN_ID=str(arm['domain']))
-    out = subprocess.run(env_cmd, env=env, capture_output=True, text=True, timeout=60)
+    out = subprocess.run(env_cmd, env=env, capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stdout + out.stderr
     assert 'final error [deg]' in out.stdout and 'reached' in out.stdout, out.stdout
-    q = arm['probe'].states[-1]['q']
-    np.testing.assert_allclose(np.degrees(q), [12.0, -6.0], rtol=0, atol=0.5)
+    # The probe may be behind the controller on a loaded machine: let it catch up.
+    probe = arm['probe']
+    target = np.radians([12.0, -6.0])
+    probe.wait(lambda: np.allclose(probe.states[-1]['qd'], target, rtol=0, atol=1e-12),
+               WAIT_S, 'the probe to see the end of the move')
+    t_end = probe.t()
+    probe.wait(lambda: probe.t() >= t_end + 0.5, WAIT_S, 'the settle')
+    np.testing.assert_allclose(np.degrees(probe.states[-1]['q']), [12.0, -6.0], rtol=0,
+                               atol=0.5)

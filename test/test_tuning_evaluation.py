@@ -17,8 +17,8 @@ from aitsm_control.tuning.evaluation import (
     _failure,
     evaluate,
     nudged_spread,
-    replica_params,
     offline_metrics,
+    replica_params,
     robust_arms,
     scenario_set,
 )

@@ -408,6 +408,11 @@ class ControlLoop:
         self.samples_received += 1
         return True
 
+    def reject(self, reason):
+        """Drop a JointState the caller refused before it could be read (counted and
+        reported like every drop; it does not feed the watchdog)."""
+        return self._drop(reason)
+
     def _drop(self, reason, note=''):
         self.dropped += 1
         if self._warn_drop.ready():

@@ -49,6 +49,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from aitsm_control.core.schema import INTEGER, PER_JOINT, ParamSpec
+
 __all__ = [
     'DEFAULT_ENCODER_STEP_RAD',
     'DEFAULT_ENVELOPE_RAD',
@@ -56,10 +58,13 @@ __all__ = [
     'DEFAULT_MAX_ACCELERATION',
     'DEFAULT_MAX_VELOCITY',
     'DEFAULT_RECOVERY_POINTS',
+    'ENVELOPE_MARGIN_RAD',
     'FAULTED',
+    'PLAUSIBILITY_PARAMS',
     'RECOVERED',
     'PlausibilityChecker',
     'PlausibilityLimits',
+    'limits_from',
 ]
 
 #: Default envelope [rad]: two turns either way of zero.
@@ -81,6 +86,49 @@ DEFAULT_RECOVERY_POINTS = 10
 
 FAULTED = 'faulted'
 RECOVERED = 'recovered'
+
+#: Margin of the envelope beyond a finite joint limit [rad]: a sample just past a soft limit
+#: is an arm that overshot, not a broken driver.
+ENVELOPE_MARGIN_RAD = 0.1
+
+#: The controller's plausibility parameters (read-only), from which :func:`limits_from`
+#: builds the limits.
+PLAUSIBILITY_PARAMS = (
+    ParamSpec('max_velocity', PER_JOINT, 'rad/s', 'Plausibility: no joint moves faster '
+              'between two samples (plus encoder_step); a faster jump, or a reference '
+              'velocity above it, is dropped and counted. The envelope is the joint limits '
+              f'widened by {ENVELOPE_MARGIN_RAD:g} rad, or +-4 pi rad where a limit is unset.',
+              default=DEFAULT_MAX_VELOCITY, lower=0.0, lower_open=True, upper=1000.0,
+              read_only=True, note='not in the paper: a 6000 rpm motor through 33:1 is 19 rad/s'),
+    ParamSpec('encoder_step', PER_JOINT, 'rad', 'Plausibility: one encoder count, added to '
+              'the jump a sample may make.', default=DEFAULT_ENCODER_STEP_RAD, lower=0.0,
+              upper=0.1, read_only=True, note="the paper's 0.045 deg encoder"),
+    ParamSpec('implausible_limit', INTEGER, '-', 'Plausibility: this many implausible samples '
+              'in a row are a fault (zero effort until plausible samples are back).',
+              default=DEFAULT_IMPLAUSIBLE_LIMIT, lower=1.0, upper=1000.0, read_only=True),
+)
+
+
+def limits_from(values, position_lower, position_upper):
+    """The :class:`PlausibilityLimits` of the controller's parameters.
+
+    Parameters
+    ----------
+    values : mapping
+        Parsed :data:`PLAUSIBILITY_PARAMS` values.
+    position_lower, position_upper : (n,) ndarray [rad]
+        The joint limits (``-inf`` / ``inf`` where unset).
+    """
+    lo = np.where(np.isfinite(position_lower), position_lower - ENVELOPE_MARGIN_RAD,
+                  -DEFAULT_ENVELOPE_RAD)
+    hi = np.where(np.isfinite(position_upper), position_upper + ENVELOPE_MARGIN_RAD,
+                  DEFAULT_ENVELOPE_RAD)
+    n = lo.shape[0]
+    return PlausibilityLimits.default(
+        n, position_min=lo, position_max=hi,
+        max_velocity=np.asarray(values['max_velocity'], float),
+        encoder_step=np.asarray(values['encoder_step'], float),
+        implausible_limit=int(values['implausible_limit']))
 
 # Codes of the compiled check, per point.
 _OK, _OUTSIDE, _JUMP, _VELOCITY, _ACCELERATION = range(5)

@@ -459,7 +459,8 @@ SAFETY_PARAMS = (
     ParamSpec('state_timeout', SCALAR, 's',
               'No valid joint_states for this long: zero effort every tick, fault '
               'reported, law restarted on recovery (steady clock; simulation time with '
-              'use_sim_time).', default=0.01, rule='>= 2/rate_hz'),
+              'use_sim_time). At most 10 s: a watchdog that waits longer is off.',
+              default=0.01, upper=10.0, rule='>= 2/rate_hz'),
     ParamSpec('effort_rate_limit', PER_JOINT, 'N m/s',
               'Largest change of the commanded effort per second, applied after the law; '
               '0 = off. Zero commands of a fault are not ramped.', lower=0.0, default=0.0),

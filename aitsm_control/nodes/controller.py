@@ -42,6 +42,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
@@ -51,6 +52,7 @@ from trajectory_msgs.msg import JointTrajectory
 from aitsm_control.control import safety, state_layout
 from aitsm_control.control.control_loop import WARN_PERIOD_S, ControlLoop
 from aitsm_control.control.joint_state_check import JointStateRejected, trajectory_point
+from aitsm_control.control.plausibility import PlausibilityChecker
 from aitsm_control.control.reference_sources import HoldSource, SetPoint, SinusoidSource
 from aitsm_control.control.throttle import Throttle
 from aitsm_control.nodes.controller_diagnostics import ControllerDiagnostics
@@ -60,6 +62,10 @@ from aitsm_control.ros import spinning
 from aitsm_control.ros.qos import overriding_options, publisher_qos, reference_qos, state_qos
 
 NODE_NAME = 'controller'
+#: Period of the check of the publishers on joint_states [s] (steady clock).
+PUBLISHER_CHECK_PERIOD_S = 0.1
+#: Publisher checks in a row without a conflicting sample that end a publisher fault.
+CONFLICT_CLEAR_CHECKS = 5
 #: How long shutdown waits for the last state messages to be acknowledged [s]: longer than
 #: one heartbeat period of the middleware (Fast DDS: 3 s).
 STATE_ACK_TIMEOUT_S = 3.5
@@ -150,10 +156,21 @@ class ControllerNode(Node):
         # The loop writes the command and the state row straight into the messages' memory.
         builtin = (HoldSource(n) if params.reference_kind == 'hold'
                    else SinusoidSource(params.sinusoid))
-        self.loop = ControlLoop(params.law, builtin,
-                                params.safety_values, stamp_time=self._stamp_time,
-                                logger=self.get_logger(), state_out=state_view,
-                                command_out=cmd_view)
+        inputs = params.input_values
+        self._allow_multiple = inputs['allow_multiple_publishers']
+        self.joint_states_publishers = 0   # publishers on joint_states at the last check
+        self._conflicting_publishers = False
+        self._dropped_at_check = 0   # drops by the other checks, at the last publisher check
+        self._own_drops = 0          # drops by _check_publishers itself
+        self._quiet_checks = 0       # publisher checks in a row with no other drop
+        self.loop = ControlLoop(
+            params.law, builtin, params.safety_values, stamp_time=self._stamp_time,
+            logger=self.get_logger(), state_out=state_view, command_out=cmd_view,
+            sample_checks=(self._check_publishers,),
+            plausibility=PlausibilityChecker(params.plausibility_limits, names),
+            reference_plausibility=PlausibilityChecker(params.plausibility_limits, names,
+                                                       jumps=False),
+            stamp_tolerance=inputs['stamp_tolerance'])
         self.trajectory = TrajectoryInput(self.loop, self.get_logger(), params.velocity_limit)
         self._error_row = state_view[state_layout.FIELD_INDEX['e']]
         params.attach(self.loop, self.trajectory)
@@ -164,10 +181,17 @@ class ControllerNode(Node):
         self._warn_reference = Throttle(WARN_PERIOD_S)
         self.diagnostics = ControllerDiagnostics(
             self, self.loop, self._watch_now, self.executor_kind,
-            extra=(self._trajectory_status,))
+            extra=(self._trajectory_status,),
+            safety_values=lambda: {'joint_states_publishers': self.joint_states_publishers,
+                                   'conflicting_publishers': self._conflicting_publishers})
 
-        self.create_subscription(JointState, 'joint_states', self._on_joint_state, state_qos(),
-                                 qos_overriding_options=qos_opts())
+        # Raw: a message with far more names than joints is dropped before it is
+        # deserialized (1 us instead of about 1 ms for 10 000 names).
+        self.create_subscription(JointState, 'joint_states', self._on_joint_state_raw,
+                                 state_qos(), qos_overriding_options=qos_opts(), raw=True)
+        self._joint_states_topic = self.resolve_topic_name('joint_states')
+        self.create_timer(PUBLISHER_CHECK_PERIOD_S, self._on_publisher_check,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.create_subscription(JointTrajectory, '~/reference', self._on_reference,
                                  reference_qos(), qos_overriding_options=qos_opts())
         self.create_subscription(JointTrajectory, '~/joint_trajectory',
@@ -237,14 +261,56 @@ class ControllerNode(Node):
         return 0 if stamp is None else stamp.sec * 1_000_000_000 + stamp.nanosec
 
     # ------------------------------------------------------------------ callbacks
+    def _on_joint_state_raw(self, data):
+        reason = self.loop.selector.check_serialized(data)
+        if reason is not None:
+            self.loop.reject(reason)
+            return
+        self._on_joint_state(deserialize_message(data, JointState))
+
     def _on_joint_state(self, msg):
         stamp = msg.header.stamp
         if not self.loop.receive(msg.name, msg.position, msg.velocity, msg.effort,
-                                 stamp.sec * 1_000_000_000 + stamp.nanosec, self._watch_now()):
+                                 stamp.sec * 1_000_000_000 + stamp.nanosec, self._watch_now(),
+                                 clock_ns=self.get_clock().now().nanoseconds):
             return
         self._sample_stamp = stamp
         if self._stamp_time:
             self._on_timer()
+
+    def _check_publishers(self, q, stamp_ns):
+        """Sample check: None, or why every sample is dropped (conflicting publishers)."""
+        if self._conflicting_publishers:
+            self._own_drops += 1
+            return (f'{self.joint_states_publishers} publishers on {self._joint_states_topic} '
+                    'with conflicting samples (allow_multiple_publishers is false): dropping '
+                    'every JointState until one publisher is left')
+        return None
+
+    def _on_publisher_check(self):
+        """Count the publishers on joint_states; conflicting ones are a fault.
+
+        More than one publisher is a fault only once their samples conflict (dropped for
+        their stamps, their content or as implausible since the last check): a driver killed
+        and restarted leaves its old endpoint in the graph until the middleware's lease
+        ends, and that alone must not keep the new one out. The fault ends when one
+        publisher is left, or after :data:`CONFLICT_CLEAR_CHECKS` checks in a row without
+        a conflicting sample.
+        """
+        count = self.count_publishers(self._joint_states_topic)
+        dropped = self.loop.dropped - self._own_drops
+        conflict = dropped > self._dropped_at_check
+        self._dropped_at_check = dropped
+        self._quiet_checks = 0 if conflict else self._quiet_checks + 1
+        if count > 1 and count != self.joint_states_publishers:
+            self.get_logger().warning(f'{count} publishers on {self._joint_states_topic}'
+                                      + ('' if not self._allow_multiple
+                                         else ' (allowed: allow_multiple_publishers)'))
+        self.joint_states_publishers = count
+        if count <= 1 or self._quiet_checks >= CONFLICT_CLEAR_CHECKS:
+            self._conflicting_publishers = False
+        elif conflict and not self._allow_multiple:
+            self._conflicting_publishers = True
 
     def _on_reference(self, msg):
         try:

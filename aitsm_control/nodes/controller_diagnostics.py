@@ -84,7 +84,7 @@ def timing_status(loop, node_name, hardware_id, executor):
     return _status(level, f'{node_name}: loop timing', text, hardware_id, values)
 
 
-def safety_status(loop, now, node_name, hardware_id):
+def safety_status(loop, now, node_name, hardware_id, extra=None):
     """The watchdog, dropped messages and the limits.
 
     Parameters
@@ -94,12 +94,15 @@ def safety_status(loop, now, node_name, hardware_id):
         The watchdog's clock.
     node_name, hardware_id : str
         The status is named ``<node_name>: safety``.
+    extra : mapping, optional
+        More key-values (the node's count of ``joint_states`` publishers).
 
     Returns
     -------
     diagnostic_msgs.msg.DiagnosticStatus
-        ERROR while joint_states has timed out, WARN after dropped messages, timeouts,
-        limits that acted or a non-finite torque, else OK.
+        ERROR while joint_states has timed out or the samples are implausible, WARN after
+        dropped messages, timeouts, law faults, limits that acted or a non-finite torque,
+        else OK.
     """
     wd = loop.watchdog
     age = wd.age(now)
@@ -107,9 +110,14 @@ def safety_status(loop, now, node_name, hardware_id):
         level, text = DiagnosticStatus.ERROR, (
             f'joint_states timeout: no valid JointState for {age * 1e3:.0f} ms, '
             'commanding zero effort')
+    elif loop.plausibility is not None and loop.plausibility.faulted:
+        level, text = DiagnosticStatus.ERROR, (
+            'implausible joint_states: commanding zero effort '
+            f'({loop.plausibility.last_reason})')
     elif wd.state == 'waiting':
         level, text = DiagnosticStatus.OK, 'waiting for the first valid JointState'
-    elif loop.dropped or wd.trips or loop.nonfinite_torques or loop.position_limited_ticks:
+    elif (loop.dropped or wd.trips or loop.nonfinite_torques or loop.position_limited_ticks
+          or loop.law_faults or loop.implausible_references):
         level, text = DiagnosticStatus.WARN, 'running; faults seen since start'
     else:
         level, text = DiagnosticStatus.OK, 'running'
@@ -128,7 +136,12 @@ def safety_status(loop, now, node_name, hardware_id):
         'nonfinite_torques': loop.nonfinite_torques,
         'rate_limited_ticks': loop.rate_limited_ticks,
         'position_limited_ticks': loop.position_limited_ticks,
+        'law_faults': loop.law_faults,
+        'implausible_faults': loop.implausible_faults,
+        'implausible_references': loop.implausible_references,
+        'dropped_stamp_ahead': loop.dropped_stamp_ahead,
     }
+    values.update(extra or {})
     return _status(level, f'{node_name}: safety', text, hardware_id, values)
 
 
@@ -145,11 +158,14 @@ class ControllerDiagnostics:
         The ``executor`` parameter.
     extra : sequence of callables, optional
         More providers (``() -> DiagnosticStatus``), reported after timing and safety.
+    safety_values : callable, optional
+        ``() -> dict``: more key-values of the safety status.
     """
 
-    def __init__(self, node, loop, watch_now, executor, extra=()):
+    def __init__(self, node, loop, watch_now, executor, extra=(), safety_values=None):
         self._node = node
         self._extra = tuple(extra)
+        self._safety_values = safety_values
         self._loop = loop
         self._watch_now = watch_now
         self._executor = executor
@@ -166,7 +182,8 @@ class ControllerDiagnostics:
 
     def safety(self):
         """Provider: :func:`safety_status` of the loop, now."""
-        return safety_status(self._loop, self._watch_now(), self._name, self._hardware_id)
+        return safety_status(self._loop, self._watch_now(), self._name, self._hardware_id,
+                             None if self._safety_values is None else self._safety_values())
 
     def providers(self):
         """What ``diagnostics`` reports, in order: callables returning a DiagnosticStatus."""

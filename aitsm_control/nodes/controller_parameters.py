@@ -15,12 +15,14 @@ on its own against the values in force; ``SetParametersAtomically`` brings the w
 accepted or refused together.
 """
 
+import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 
 from aitsm_control.control import safety
+from aitsm_control.control.plausibility import PLAUSIBILITY_PARAMS, limits_from
 from aitsm_control.control.reference_sources import SinusoidSource
 from aitsm_control.core import SPECS, make_controller, make_gains
-from aitsm_control.core.schema import SCALAR, STRING, ParamSpec
+from aitsm_control.core.schema import BOOL, SCALAR, STRING, ParamSpec
 from aitsm_control.nodes.controller_trajectory import TRAJECTORY_PARAMS
 from aitsm_control.ros import spinning
 from aitsm_control.ros.parameters import (
@@ -58,6 +60,20 @@ TIMING_PARAMS = (
               'before each tick instead of sleeping (a tick on a CPU just woken from idle runs '
               'slower); 0 = sleep to the deadline.', lower=0.0, default=DEFAULT_LOOP_SPIN_US,
               read_only=True, rule='< 1e6 / rate_hz'),
+)
+
+
+#: The checks of the controller's input besides plausibility (read-only).
+INPUT_PARAMS = (
+    ParamSpec('stamp_tolerance', SCALAR, 's', 'A JointState stamped further ahead of the '
+              "controller's clock than this is dropped (a bad stamp never locks out the "
+              'driver: the next increasing stamps are taken up).', default=0.05, lower=0.0,
+              upper=10.0, read_only=True),
+    ParamSpec('allow_multiple_publishers', BOOL, '-', 'false: more than one publisher on '
+              'joint_states whose samples conflict (dropped as invalid, out of order or '
+              'implausible) is a fault: every JointState is dropped (zero effort once '
+              'state_timeout passes) until one publisher is left or 0.5 s pass without a '
+              'conflicting sample. true: reported only.', default=False, read_only=True),
 )
 
 
@@ -127,6 +143,10 @@ class ControllerParameters:
         self.reference_kind = parsed['reference']
         self.velocity_limit = parsed['velocity_limit']
         self._trajectory_input = None
+        # The checks of every sample and reference point (docs/safety.md, "Abuse").
+        declared = declare_parameters(node, PLAUSIBILITY_PARAMS + INPUT_PARAMS, n)
+        self.input_values = {spec.name: spec.parse(declared[spec.name], n)
+                             for spec in PLAUSIBILITY_PARAMS + INPUT_PARAMS}
 
         self._gain_names = tuple(s.name for s in specs)
         self._tunable = frozenset(name for name in self._gain_names + REFERENCE_PARAMS
@@ -140,6 +160,12 @@ class ControllerParameters:
             raise ValueError(f"{exc} (parameters not given take the paper's values for "
                              f'{len(names_spec.default)} joints)') from None
         self.joint_names = tuple(self.law.gains.joint_names)
+        # Safety settings only go one way while running: the effort limit may be lowered,
+        # never raised above what the node started with.
+        self.startup_effort_limit = self.law.gains.effort_limit.copy()
+        self.plausibility_limits = limits_from(self.input_values,
+                                               self.safety_values.position_lower,
+                                               self.safety_values.position_upper)
 
     # ------------------------------------------------------------------ declaration
     def _declare_node_param(self, name):
@@ -195,6 +221,12 @@ class ControllerParameters:
 
     def on_set(self, parameters):
         """On-set callback: validate a proposed set as a whole; stage it if valid."""
+        for p in parameters:
+            if p.name == 'use_sim_time' and python_value(p.value) != \
+                    self._node.get_parameter('use_sim_time').value:
+                return SetParametersResult(successful=False, reason=(
+                    'use_sim_time is fixed while the controller runs: its watchdog and '
+                    'reference keep time on one clock (restart the node to change it)'))
         mine = [p for p in parameters if p.name in safety.SAFETY_PARAM_NAMES]
         checked = None
         if mine:
@@ -217,6 +249,12 @@ class ControllerParameters:
             values.update(parameter_mapping(ours))
             try:
                 gains = make_gains(self.kind, values, self.dt)
+                if np.any(gains.effort_limit > self.startup_effort_limit):
+                    raise ValueError(
+                        f"parameter 'effort_limit' = {gains.effort_limit.tolist()!r} is above "
+                        f'its start-up value {self.startup_effort_limit.tolist()!r} [N m]: '
+                        'it can be lowered while the controller runs, never raised (restart '
+                        'the node to raise it)')
                 sinusoid = make_reference(values, self.n_joints)
                 if self.reference_kind == 'sinusoid':
                     # With 'hold' the sinusoid's parameters are checked but not followed.
