@@ -41,6 +41,12 @@ True
 >>> command, state, fault = loop.tick(0, 0.0005, 0.0)
 >>> fault, command.round(1).tolist()
 (0, [10.0, 2.0])
+
+Why one module of some 700 lines: :meth:`ControlLoop.tick` is the order of every check of
+a tick (staging, watchdog, plausibility, start, reference, law, health, limits), and that
+order is what a reader must see in one place; the checks themselves live in the sibling
+modules (safety, plausibility, reference_sources, timing). Most of the length is the
+docstrings.
 """
 
 import logging

@@ -30,6 +30,10 @@ whatever clock the caller feeds in (the caller decides which, see ``docs/safety.
 (None, 'tripped')
 >>> w.faulted
 True
+
+Why one module of some 550 lines: the watchdog, the stamp order, the start-up seed and the
+compiled output limits are the rules the docs' safety page lists, each small, kept side by
+side with the one parameter table (:data:`SAFETY_PARAMS`) they are configured from.
 """
 
 import math

@@ -115,6 +115,10 @@ Examples
 ([0.05, 0.1], 0.5)
 >>> ref.sample(7_000_000_000)[0].tolist(), ref.done(7_000_000_000)
 ([0.1, 0.2], True)
+
+Why one module of some 700 lines: validation and sampling share the segment rules (which
+degree, what the first segment starts from), and half of the length is the semantics next
+to joint_trajectory_controller's, written out once here.
 """
 
 import math

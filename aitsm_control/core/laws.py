@@ -32,6 +32,10 @@ microseconds, which leaves the 1 kHz loop its slack. ``test/reference_law.py`` i
 independent plain-numpy transcription of docs/law.md that the tests compare against.
 
 The core takes values and a sample period and returns values; it knows nothing of ROS.
+
+Why one module of some 600 lines: it is the law table of docs/law.md in code, read top to
+bottom: both laws share the compiled scalar helpers (the ring-buffer slots, the TDE back
+end, the health check) and the host class that packs their gains and state.
 """
 
 import math

@@ -28,6 +28,9 @@ stays within its limit too.
 :func:`trajectory_points` turns it into dense trajectory points for a trajectory interface.
 
 This module never imports rclpy.
+
+Why one module of some 600 lines: the design of the multi-sine, its limits and its ramps,
+and its two outputs (a reference and trajectory points) share the same coefficients.
 """
 
 from __future__ import annotations

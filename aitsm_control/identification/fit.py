@@ -29,6 +29,11 @@ Three steps (see ``docs/identification.md``):
    others stay at their starting values.
 
 This module never imports rclpy.
+
+Why one module of some 1000 lines: the three steps of the fit (least squares on the
+regressor, the consistent physical set, the output-error refinement) hand each other
+their intermediate results and uncertainties; split, each would need the others'
+private structures. The step functions are separate and tested one by one.
 """
 
 from __future__ import annotations

@@ -30,6 +30,9 @@ Examples
     tune --law aitsm,itsm --trials 200 --out tuned --workers 2
     tune --law aitsm --trials 50 --out t --fix m_bar=0.012 --space k3=0.1:5 --robust 0.2
     tune --law aitsm --trials 400 --out t --storage postgresql://db/tune --study arm1
+
+Why one module of some 600 lines: the command line's checks of every option come before
+any trial runs (a bad input loses nothing), and they read best next to the options.
 """
 
 import argparse

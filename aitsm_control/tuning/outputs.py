@@ -10,6 +10,9 @@
 - :func:`plot_fronts`, :func:`plot_history`, :func:`plot_errors`: the figures.
 
 This module never imports rclpy.
+
+Why one module of some 700 lines: the front, the pick rules, the params file, the report
+and the figures are every output of one study, all read from the same trial table.
 """
 
 import datetime

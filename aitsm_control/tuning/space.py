@@ -34,6 +34,9 @@ Cross-parameter rules are built into the parametrisation, so that every sample i
   ``lo``, ``k3`` is the cap.
 
 This module never imports rclpy.
+
+Why one module of some 500 lines: the search space of both laws, with the
+parametrisation that keeps every sample valid, is one table of rules.
 """
 
 import math
