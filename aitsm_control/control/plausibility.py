@@ -91,6 +91,12 @@ RECOVERED = 'recovered'
 #: is an arm that overshot, not a broken driver.
 ENVELOPE_MARGIN_RAD = 0.1
 
+#: Default ``max_velocity`` of the controller node [rad/s]. Measured: with 20 rad/s a
+#: 22 rad/s transient of the simulated arm's joint 2 on a loaded machine was dropped as
+#: implausible, and the zero effort of the fault made it worse; 100 rad/s still refuses a
+#: sample that jumps 0.1 rad in a millisecond.
+NODE_MAX_VELOCITY = 100.0
+
 #: The controller's plausibility parameters (read-only), from which :func:`limits_from`
 #: builds the limits.
 PLAUSIBILITY_PARAMS = (
@@ -98,8 +104,10 @@ PLAUSIBILITY_PARAMS = (
               'between two samples (plus encoder_step); a faster jump, or a reference '
               'velocity above it, is dropped and counted. The envelope is the joint limits '
               f'widened by {ENVELOPE_MARGIN_RAD:g} rad, or +-4 pi rad where a limit is unset.',
-              default=DEFAULT_MAX_VELOCITY, lower=0.0, lower_open=True, upper=1000.0,
-              read_only=True, note='not in the paper: a 6000 rpm motor through 33:1 is 19 rad/s'),
+              default=NODE_MAX_VELOCITY, lower=0.0, lower_open=True, upper=1000.0,
+              read_only=True, note='not in the paper: 5x what a 6000 rpm motor through 33:1 '
+              'gives (19 rad/s), so that a violent transient of a real arm is never taken '
+              'for a broken driver'),
     ParamSpec('encoder_step', PER_JOINT, 'rad', 'Plausibility: one encoder count, added to '
               'the jump a sample may make.', default=DEFAULT_ENCODER_STEP_RAD, lower=0.0,
               upper=0.1, read_only=True, note="the paper's 0.045 deg encoder"),
