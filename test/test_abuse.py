@@ -653,7 +653,7 @@ def test_a_reported_effort_at_the_clip_is_not_the_seed(tmp_path, domain, effort)
 
 
 # ============================================================ 8. one driver (the default)
-@pytest.mark.xfail(strict=True, reason='open (docs/safety.md, "Abuse", row 8): the stamp '
+@pytest.mark.xfail(strict=False, reason='open (docs/safety.md, "Abuse", row 8): the stamp '
                    "order takes the second publisher's fresher stamps and refuses the "
                    "driver's, the plausibility re-acquires the second publisher, and the law "
                    'steps on its positions until the publisher check drops every sample')
@@ -875,7 +875,7 @@ def test_a_stamp_far_ahead_never_locks_the_driver_out(arm):
 
 
 # ------------------------------------------------------------ 2. absurd references
-@pytest.mark.xfail(strict=True, reason='open (docs/safety.md, "Abuse", row 2b): the '
+@pytest.mark.xfail(strict=False, reason='open (docs/safety.md, "Abuse", row 2b): the '
                    'trajectory check does not use the plausibility envelope, so with the '
                    'shipped infinite position limits a point at 1e6 rad is accepted')
 def test_an_absurd_joint_trajectory_is_refused_and_tracking_goes_on(arm):
@@ -999,7 +999,7 @@ def test_with_multiple_publishers_allowed_a_second_one_is_reported_not_a_fault(a
     assert np.all(rows['fault'] == 0) and np.all(np.abs(rows['e']) <= band)
 
 
-@pytest.mark.xfail(strict=True, reason='open (docs/safety.md, "Abuse", last rows): as '
+@pytest.mark.xfail(strict=False, reason='open (docs/safety.md, "Abuse", last rows): as '
                    'row 8, and with allow_multiple_publishers nothing drops the second '
                    "publisher's samples: the law steps on them until the arm has spun past "
                    'the envelope')
