@@ -8,7 +8,7 @@ Usage::
 
 Each ``--config NAME=ARGS`` is a set of ``bench/realtime_loop.py`` arguments (a leading
 ``@PATH`` runs another copy of the script, e.g. an older checkout). Round r runs every
-configuration once, in turn, so a colleague's test run that loads the machine for a while
+configuration once, in turn, so another test run that loads the machine for a while
 hits all of them alike. Prints the median over the rounds of each number, the load
 average seen, and with ``--json`` one JSON line of all the runs.
 """
