@@ -91,6 +91,10 @@ PRE_S = 1.5                           # window of the band before an injection [
 STAY_S = 1.0                          # normal for this long counts as back [s]
 BACK_TIMEOUT_S = 40.0                 # bounds the wait for normal tracking [s]
 TRACKING_TIMEOUT_S = 40.0             # bounds the wait for tracking before an injection [s]
+#: Faulted on every tick for this long before an injection: the pair is locked out [s].
+LOCKED_S = 5.0
+#: How often a restartable pair may be started again before an injection.
+RESTARTS = 3
 #: A tick at or above this fraction of effort_limit is at the clip.
 CLIP_FRACTION = 0.999
 
@@ -137,9 +141,9 @@ class StateListener(BackgroundNode):
         self._data = np.empty((0, F, N_JOINTS))
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20000,
                          reliability=ReliabilityPolicy.RELIABLE)
-        self.node.create_subscription(Float64MultiArray, 'controller/state',
-                                      lambda raw: self._raw.append((time.monotonic(), raw)),
-                                      qos, raw=True)
+        self.subscription = self.node.create_subscription(
+            Float64MultiArray, 'controller/state',
+            lambda raw: self._raw.append((time.monotonic(), raw)), qos, raw=True)
         self.start()
 
     def _decode(self):
@@ -283,10 +287,10 @@ class FakeDriver(BackgroundNode):
     """A driver of the test's own: the arm at rest at ``Q0``, reporting ``effort`` as the
     torque it applies, at 500 Hz (nothing while ``paused``)."""
 
-    def __init__(self, domain, namespace, effort):
+    def __init__(self, domain, namespace, effort, paused=False):
         super().__init__('abuse_driver', namespace, domain, executor='single')
         self.effort = [float(v) for v in effort]
-        self.paused = False
+        self.paused = paused
         self.pub = self.node.create_publisher(JointState, 'joint_states', publisher_qos())
         self.node.create_timer(0.002, self._tick)
         self.start()
@@ -370,6 +374,7 @@ class Arm:
     restartable: bool = False
     restarts: int = 0
     bad_exits: list = field(default_factory=list)
+    on_started: object = None     # called with the Arm once the processes are started
 
     def log(self, name='controller'):
         return (self.tmp / f'{name}.log').read_text(errors='replace')
@@ -388,6 +393,8 @@ class Arm:
         self.procs.start('controller', 'aitsm_control.nodes.controller',
                          controller_args(*self.controller_extra))
         deadline = mono + START_TIMEOUT_S
+        if self.on_started is not None:
+            self.on_started(self)
         while len(self.listener.rows(since=mono)) < 200:
             self.check_alive()
             assert time.monotonic() < deadline, f'no controller/state; log:\n{self.log()}'
@@ -417,7 +424,7 @@ def controller_args(*extra):
 
 @contextlib.contextmanager
 def running_arm(tmp, domain, controller_extra=(), probe_joint_states=True, before_start=None,
-                simulator=True, restartable=False):
+                simulator=True, restartable=False, on_started=None):
     """Start the listener and the probe (and the nodes ``before_start(domain, namespace)``
     returns by name), then the simulator (unless not ``simulator``) and the controller; stop
     them after, and check that they exited cleanly."""
@@ -427,7 +434,7 @@ def running_arm(tmp, domain, controller_extra=(), probe_joint_states=True, befor
     extra = before_start(domain, namespace) if before_start else {}
     procs = RunProcesses(namespace, domain, tmp)
     arm = Arm(procs, listener, probe, tmp, domain, namespace, extra, simulator,
-              tuple(controller_extra), restartable)
+              tuple(controller_extra), restartable, on_started=on_started)
     try:
         arm.start_processes()
         yield arm
@@ -480,23 +487,30 @@ def wait_tracking(arm, what=''):
     """Wait until the loop tracks (see SETTLE_T, CEILING_DEG); returns the band, (n,) [rad]:
     twice the largest |e| of each joint over the last PRE_S s plus two encoder counts.
 
-    A restartable pair that does not settle is started again once (see :class:`Arm`).
+    A restartable pair that does not settle is started again, up to ``RESTARTS`` times (see
+    :class:`Arm`).
     """
-    try:
-        return _wait_tracking(arm, what)
-    except NotTracking as exc:
-        if not arm.restartable:
-            raise
-        arm.restart(str(exc))
+    for _ in range(RESTARTS if arm.restartable else 0):
+        try:
+            return _wait_tracking(arm, what)
+        except NotTracking as exc:
+            arm.restart(str(exc))
     return _wait_tracking(arm, what)
 
 
 def _wait_tracking(arm, what):
-    deadline = time.monotonic() + TRACKING_TIMEOUT_S
+    start = time.monotonic()
+    deadline = start + TRACKING_TIMEOUT_S
     last = None
     while time.monotonic() < deadline:
         arm.check_alive()
-        rows = arm.listener.rows(since=time.monotonic() - PRE_S)
+        now = time.monotonic()
+        faulted = arm.listener.rows(since=now - LOCKED_S)
+        if (now - start > LOCKED_S and len(faulted) > 0.5 * LOCKED_S * 1000
+                and np.all(faulted['fault'] != 0)):
+            raise NotTracking(f'{what}: faulted for the last {LOCKED_S:g} s '
+                              f'({fault_sequence(faulted)[-3:]})')
+        rows = arm.listener.rows(since=now - PRE_S)
         if len(rows) > 0.5 * PRE_S * 1000:
             err = np.abs(rows['e']).max(axis=0)
             last = (round(float(rows['t'].min()), 3), np.degrees(err).round(3).tolist(),
@@ -611,12 +625,25 @@ def test_a_reported_effort_at_the_clip_is_not_the_seed(tmp_path, domain, effort)
     # reports `effort` on both joints: at start-up, and again when its samples come back
     # after a gap that tripped the watchdog.
     def driver(domain_id, namespace):
-        return {'driver': FakeDriver(domain_id, namespace, [effort, effort])}
+        return {'driver': FakeDriver(domain_id, namespace, [effort, effort], paused=True)}
+
+    def first_sample_once_matched(arm):
+        # The controller publishes from its first sample on: the driver sends it once the
+        # listener hears controller/state, so that the first state rows are not missed.
+        fake = arm.extra['driver']
+        deadline = time.monotonic() + START_TIMEOUT_S
+        while (arm.listener.subscription.get_publisher_count() < 1
+               or fake.pub.get_subscription_count() < 1):
+            arm.check_alive()
+            assert time.monotonic() < deadline, 'the controller did not come up'
+            time.sleep(0.05)
+        time.sleep(0.5)
+        fake.paused = False
 
     seed_line = (f'start of the law: the reported effort {[effort, effort]!r} N m is at or '
                  'beyond effort_limit')
     with running_arm(tmp_path, domain, probe_joint_states=False, before_start=driver,
-                     simulator=False) as arm:
+                     simulator=False, on_started=first_sample_once_matched) as arm:
         fake = arm.extra['driver']
         assert arm.log().count(seed_line) == 1, arm.log()
         first = arm.listener.rows()
