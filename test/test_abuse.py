@@ -553,6 +553,14 @@ def back_to_normal(arm, band, mono_end, wall_end_ns, what):
                             longest_run(dead(rows)))
         time.sleep(0.1)
     rows = arm.listener.rows(since=mono_end)
+    if os.environ.get('ABUSE_DEBUG'):
+        for k in range(0, int(BACK_TIMEOUT_S), 2):
+            part = rows.between(mono_end + k, mono_end + k + 2)
+            if len(part):
+                print('DEBUG back', k, np.degrees(np.abs(part['e']).max(axis=0)).round(3),
+                      np.abs(part['tau']).max(axis=0).round(2), part['q'][-1].round(3),
+                      part['qd'][-1].round(3), part['k_hat'][-1].round(3),
+                      part['theta'][-1].round(3), fault_sequence(part)[:4])
     last = rows.between(time.monotonic() - 1.0)
     worst = np.degrees(np.abs(last['e']).max(axis=0)).round(3) if len(last) else None
     raise AssertionError(
@@ -680,10 +688,6 @@ def test_a_reported_effort_at_the_clip_is_not_the_seed(tmp_path, domain, effort)
 
 
 # ============================================================ 8. one driver (the default)
-@pytest.mark.xfail(strict=False, reason='open (docs/safety.md, "Abuse", row 8): the stamp '
-                   "order takes the second publisher's fresher stamps and refuses the "
-                   "driver's, the plausibility re-acquires the second publisher, and the law "
-                   'steps on its positions until the publisher check drops every sample')
 def test_a_second_joint_states_publisher_is_a_fault_until_it_goes(tmp_path, domain):
     with running_arm(tmp_path, domain, probe_joint_states=False, restartable=True) as arm:
         band = wait_tracking(arm, 'case 8')
@@ -692,6 +696,10 @@ def test_a_second_joint_states_publisher_is_a_fault_until_it_goes(tmp_path, doma
         assert before['joint_states_publishers'] == '1', before
         second = BackgroundNode('second_driver', arm.namespace, domain)
         pub = second.node.create_publisher(JointState, 'joint_states', publisher_qos())
+        deadline = time.monotonic() + 10.0
+        while pub.get_subscription_count() < 1 and time.monotonic() < deadline:
+            time.sleep(0.01)      # matched with the controller, else the flood is lost
+        assert pub.get_subscription_count() >= 1, 'the controller never matched'
         q = arm.listener.latest()['q'][0]
         conflicting = q + np.array([0.5, -0.5])
         mono_start = time.monotonic()
@@ -902,9 +910,6 @@ def test_a_stamp_far_ahead_never_locks_the_driver_out(arm):
 
 
 # ------------------------------------------------------------ 2. absurd references
-@pytest.mark.xfail(strict=False, reason='open (docs/safety.md, "Abuse", row 2b): the '
-                   'trajectory check does not use the plausibility envelope, so with the '
-                   'shipped infinite position limits a point at 1e6 rad is accepted')
 def test_an_absurd_joint_trajectory_is_refused_and_tracking_goes_on(arm):
     probe = arm.probe
     band = wait_tracking(arm, 'case 2, trajectory')
@@ -1026,10 +1031,6 @@ def test_with_multiple_publishers_allowed_a_second_one_is_reported_not_a_fault(a
     assert np.all(rows['fault'] == 0) and np.all(np.abs(rows['e']) <= band)
 
 
-@pytest.mark.xfail(strict=False, reason='open (docs/safety.md, "Abuse", last rows): as '
-                   'row 8, and with allow_multiple_publishers nothing drops the second '
-                   "publisher's samples: the law steps on them until the arm has spun past "
-                   'the envelope')
 def test_with_multiple_publishers_allowed_conflicting_samples_are_implausible(arm):
     probe = arm.probe
     band = wait_tracking(arm, 'case 8, allowed, conflicting')
@@ -1042,6 +1043,11 @@ def test_with_multiple_publishers_allowed_conflicting_samples_are_implausible(ar
     during = arm.listener.rows(mono_start, mono_end)
     seq = fault_sequence(during)
     hijacked = stepped_on(during, conflicting)
+    if os.environ.get('ABUSE_DEBUG'):
+        hit = np.flatnonzero((during['fault'] == 0) & np.all(during['q'] == conflicting, axis=1))
+        for i in range(max(0, hit[0] - 5), min(len(during), hit[0] + 5)) if hit.size else ():
+            print('DEBUG', i, during['fault'][i], during['q'][i], during['stamp'][i],
+                  during['tick'][i], during['dropped'][i])
     print(f'\nABUSE 8 allowed, during: {sent} conflicting samples at {rate:.0f} Hz; faults '
           f"{seq}; ticks the law stepped on the second publisher's positions: {hijacked}")
     back = back_to_normal(arm, band, mono_end, wall_end, 'case 8, allowed, conflicting')

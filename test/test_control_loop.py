@@ -367,6 +367,43 @@ class TestSampleChecks:
                 in caplog.text)
 
 
+class TestTwoSources:
+    """A second source on the same topic, stamped fresher than the driver, with positions
+    that are not the arm's: its samples are dropped by their content and never advance the
+    stamp order, so the driver's samples keep passing and the law never steps on the
+    second source's positions."""
+
+    def test_a_fresher_second_source_never_locks_out_the_driver(self):
+        from aitsm_control.control.plausibility import PlausibilityChecker, limits_from
+        values = {'max_velocity': [100.0, 100.0], 'encoder_step': [7.85e-4, 7.85e-4],
+                  'implausible_limit': 5}
+        plausible = PlausibilityChecker(limits_from(values, np.full(2, -np.inf),
+                                                    np.full(2, np.inf)))
+        r = LoopRig()
+        r.loop.sample_checks = (plausible,)
+        r.loop.plausibility = plausible
+        r.run(20)
+        arm = np.asarray(ARM_Q)
+        other = arm + [0.5, -0.5]
+        driver_accepted, other_accepted, stepped_on_other = 0, 0, 0
+        for _ in range(500):
+            r.now += DT
+            r.stamp_ns += 1_000_000
+            driver_accepted += r.loop.receive(JOINTS, arm, [], ARM_EFFORT, r.stamp_ns, r.now)
+            # Two of the second source's samples per driver sample, stamped later than the
+            # driver's next one (the driver's samples are older when they arrive).
+            for k in (1, 2):
+                other_accepted += r.loop.receive(JOINTS, other, [], ARM_EFFORT,
+                                                 r.stamp_ns + 1_000_000 + k * 300_000, r.now)
+            out = r.loop.tick(r.stamp_ns, r.now, DT)
+            stepped_on_other += bool(np.allclose(out[1][state_layout.FIELD_INDEX['q']],
+                                                 other))
+        assert driver_accepted == 500 and other_accepted == 0
+        assert stepped_on_other == 0
+        assert r.loop.dropped_stamp_not_increasing == 0
+        assert r.loop.dropped == 1000
+
+
 class TestBuffers:
     def test_the_command_and_the_state_are_written_in_place(self):
         state = np.zeros((len(state_layout.FIELDS), 2))

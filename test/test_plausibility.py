@@ -95,26 +95,100 @@ def test_a_bad_first_sample_does_not_lock_out_the_real_driver():
     c = checker()
     assert c.check(np.array([10.0, 10.0]), 0.0) is None
     accepted = []
-    for k in range(1, 40):
+    for k in range(1, 100):
         q = np.array([0.1 + 0.001 * k, -0.1])
         accepted.append(c.check(q, k * DT) is None)
     first = accepted.index(True)
-    assert first == 9  # the 10th real sample closes a chain of recovery_points = 10
+    # The chain starts at k = 1 ms; it is taken up once it spans reacquire_time (50 ms):
+    # at k = 51 ms, or 52 where 0.051 - 0.001 rounds below 0.05.
+    assert first in (50, 51)
     assert all(accepted[first:])
     assert c.reacquired == 1 and c.faults == 1 and c.recoveries == 1 and not c.faulted
 
 
-def test_a_short_burst_of_consistent_bogus_points_is_not_taken_up():
-    # Bogus points between real ones never form a long enough chain: the real ones keep
-    # being accepted, the bogus ones dropped, and the reference never moves to them.
+def test_bogus_points_between_real_ones_are_never_taken_up_and_are_a_fault():
+    # Bogus points between real ones (a second publisher) never form a long enough chain:
+    # the real ones keep being accepted, the bogus ones dropped, and the reference never
+    # moves to them. Every point breaks the stream: after 2 * implausible_limit breaks
+    # within BREAK_WINDOW_S, a fault that holds while they go on.
     c = checker()
     real = np.array([0.1, -0.1])
     assert c.check(real, 0.0) is None
+    faulted_at = None
     for k in range(1, 200, 2):
         assert c.check(np.array([5.0, 5.0]), k * DT) is not None   # a second publisher
         assert c.check(real, (k + 1) * DT) is None
-    assert c.reacquired == 0 and c.faults == 0
-    assert c.dropped == 100
+        if c.faulted and faulted_at is None:
+            faulted_at = k
+    assert faulted_at == 9        # the 10th break: the real point at k + 1 = 10 ms
+    assert c.faulted and c.reacquired == 0 and c.faults == 1
+    assert c.fault_reason.startswith('conflicting sources: 10 points jumped')
+    assert c.dropped == 100 and c.breaks == 200
+    # The second source stops: the fault ends once no point has broken the stream for
+    # BREAK_WINDOW_S (the last break was the real point at 200 ms), with recovery_points
+    # real points in a row.
+    recovered_at = None
+    for k in range(201, 400):
+        assert c.check(real, k * DT) is None
+        if recovered_at is None and not c.faulted:
+            recovered_at = k
+    # 100 ms after the last break (k = 300, or 301 where 0.3 - 0.2 rounds below 0.1),
+    # then the 10th plausible point.
+    assert recovered_at in (309, 310)
+    assert not c.faulted and c.recoveries == 1
+
+
+def test_a_real_stream_never_breaks():
+    # Joints at up to 0.9 max_velocity, read by the encoder (quantized to its counts):
+    # no break, ever.
+    c = checker(max_velocity=10.0)
+    step = DEFAULT_ENCODER_STEP_RAD
+    for k in range(5000):
+        t = k * DT
+        q = np.round(np.array([3.0 * math.sin(3.0 * t), -3.0 * math.cos(3.0 * t)]) / step)
+        assert c.check(q * step, t) is None
+    assert c.breaks == 0 and c.faults == 0
+
+
+def test_a_second_source_that_starves_the_driver_for_a_while_is_not_taken_up():
+    # The second source's samples overwrite the driver's in a keep-last-1 queue: runs of
+    # up to 40 of its samples (8 ms at 5 kHz) between two of the driver's. Its chain is
+    # long enough in points, never in time, and the driver's samples are never dropped.
+    c = checker()
+    real = np.array([0.1, -0.1])
+    t = 0.0
+    assert c.check(real, t) is None
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        for _ in range(int(rng.integers(1, 41))):
+            t += 0.0002
+            assert c.check(real + [0.5, -0.5], t) is not None
+        t += 0.0002
+        assert c.check(real, t) is None
+    assert c.reacquired == 0 and c.faults > 0
+
+
+def test_a_second_source_that_fits_the_grown_allowance_is_not_accepted():
+    # The driver is starved for 30 ms (its samples overwritten by the second source's):
+    # the allowance has grown to 0.6 rad, which the second source's 0.5 rad offset fits.
+    # Its points continue the ones dropped before, so they are dropped too; the driver's
+    # next point, near the last accepted one, is accepted.
+    c = checker()
+    real = np.array([0.1, -0.1])
+    assert c.check(real, 0.0) is None
+    other = real + [0.5, -0.5]
+    for k in range(1, 150):
+        reason = c.check(other, k * 0.0002)
+        assert reason is not None, k
+    assert 'continues the' in reason and 'a second source' in reason
+    assert c.check(real + 0.001, 0.030) is None
+    assert c.reacquired == 0
+    # A small glitch is not a second source: the next real point is nearer the last
+    # accepted one and is accepted.
+    c = checker()
+    assert c.check(real, 0.0) is None
+    assert c.check(real + 0.05, 0.001) is not None       # 0.05 rad in 1 ms: a glitch
+    assert c.check(real + 0.004, 0.003) is None
 
 
 def test_two_disagreeing_sources_without_the_real_one_stay_faulted():

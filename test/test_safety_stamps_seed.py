@@ -55,6 +55,17 @@ def test_one_stray_stamp_never_locks_out_the_driver():
     assert order.relocks == 11 and order.not_later == 22
 
 
+def test_an_admitted_stamp_is_remembered_only_when_committed():
+    order = StampOrder()
+    assert order.accept(10 * MS)
+    assert order.admit(20 * MS) and order.last == 10 * MS       # admitted, not remembered
+    assert order.admit(11 * MS)                                 # so an older one still passes
+    order.commit(11 * MS)
+    assert order.last == 11 * MS
+    assert not order.admit(11 * MS) and order.not_later == 1
+    assert order.relocks == 0
+
+
 def test_repeated_or_decreasing_stamps_never_relock():
     # A run must increase among itself: a stream stuck at one stamp stays refused.
     order = StampOrder()

@@ -138,6 +138,10 @@ class ControlLoop:
     holding_max : (n,) array_like [N m], optional
         The largest holding torque of the arm: a reported effort above it is not taken as
         the start's seed (:func:`~aitsm_control.control.safety.seed_effort`).
+    on_drop : callable, optional
+        ``on_drop(reason)`` after every dropped JointState, at once (the node checks then
+        whether a second publisher is on the topic, instead of waiting for its next
+        periodic check).
 
     The law's own health check (``law.status``) is always on: a faulted step commands
     zero (``FAULT_LAW``, counted in ``law_faults``, logged) and the law is reset at the
@@ -169,7 +173,8 @@ class ControlLoop:
 
     def __init__(self, law, reference, safety_values, *, stamp_time=False, logger=None,
                  state_out=None, command_out=None, sample_checks=(), plausibility=None,
-                 reference_plausibility=None, stamp_tolerance=None, holding_max=None):
+                 reference_plausibility=None, stamp_tolerance=None, holding_max=None,
+                 on_drop=None):
         self.law = law
         self.dt = law.dt
         n = self.n_joints = law.n_joints
@@ -183,6 +188,7 @@ class ControlLoop:
         self.sample_checks = tuple(sample_checks) + (
             () if plausibility is None else (plausibility,))
         self.holding_max = None if holding_max is None else np.asarray(holding_max, float)
+        self._on_drop = on_drop
         self.state = _buffer(state_out, (len(state_layout.FIELDS), n), 'state_out')
         self.command = _buffer(command_out, (n,), 'command_out')
         self._diag_rows = self.state[_DIAG_SLICE]
@@ -393,13 +399,16 @@ class ControlLoop:
             q = self.selector.select(names, position, velocity, effort)
         except JointStateRejected as exc:
             return self._drop(str(exc))
-        if not self.stamps.accept(stamp_ns, clock_ns):
+        if not self.stamps.admit(stamp_ns, clock_ns):
             sec, nanosec = divmod(stamp_ns, 1_000_000_000)
             if self.stamps.reason != 'not later than the last accepted one':
                 self.dropped_stamp_ahead += 1
                 return self._drop(f'stamp {sec}.{nanosec:09d} is {self.stamps.reason}',
                                   f', {self.dropped_stamp_ahead} of them for a stamp ahead')
             self.dropped_stamp_not_increasing += 1
+            if self.plausibility is not None:
+                # Two sources interleaved: the one refused here still breaks the stream.
+                self.plausibility.observe(q, stamp_ns * 1e-9)
             return self._drop(f'stamp {sec}.{nanosec:09d} is not later than the last '
                               'accepted one', f', {self.dropped_stamp_not_increasing} of '
                               'them for their stamp')
@@ -407,6 +416,10 @@ class ControlLoop:
             reason = check(q, stamp_ns)
             if reason is not None:
                 return self._drop(reason)
+        # Only now is the stamp the last one: a sample dropped by a check above leaves the
+        # order as it was, so that a second source's fresher stamps never lock the
+        # driver out (its samples are refused by their content, the driver's still pass).
+        self.stamps.commit(stamp_ns)
         self.watchdog.feed(now)
         self._q = q
         self._stamp_ns = stamp_ns
@@ -423,6 +436,8 @@ class ControlLoop:
         self.dropped += 1
         if self._warn_drop.ready():
             self._log.warning(f'dropped a JointState ({self.dropped} so far{note}): {reason}')
+        if self._on_drop is not None:
+            self._on_drop(reason)
         return False
 
     # ------------------------------------------------------------------ the tick
@@ -616,6 +631,11 @@ class ControlLoop:
         event = wd.check(watch_now, late=late)
         if event == safety.TRIPPED:
             self.stamps.forget()  # a restarted driver's clock may start over
+            if self.plausibility is not None:
+                # Nothing was accepted for state_timeout: the arm may be anywhere, and the
+                # last accepted point may have been a second source's. The next sample is
+                # checked against the envelope only.
+                self.plausibility.forget()
             if self._warn_fault.ready():
                 self._log.error(
                     wd.trip_text('JointState', 'state_timeout') + ': commanding zero effort '
@@ -641,9 +661,9 @@ class ControlLoop:
             self.implausible_faults += 1
             if self._warn_implausible.ready():
                 self._log.error(
-                    f'{check.limits.implausible_limit} implausible JointStates in a row '
-                    f'({check.last_reason}): commanding zero effort until plausible ones '
-                    f'are back (fault {self.implausible_faults} since start)')
+                    f'implausible JointStates ({check.fault_reason}): commanding zero effort '
+                    f'until plausible ones are back (fault {self.implausible_faults} since '
+                    'start)')
         elif self._implausible and not faulted:
             self._restart_after_fault()
             self._seed_last_good = True

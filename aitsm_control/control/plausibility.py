@@ -11,7 +11,10 @@ but impossible ones that :mod:`.joint_state_check` lets through:
   ``max_velocity * dt + encoder_step``, with ``dt`` the time between their stamps. The
   encoder step is there because a quantized position jumps by a count at any speed; the
   allowance grows with ``dt``, so a joint that moved while samples were dropped is still
-  accepted once it is back.
+  accepted once it is back. A point that fits that allowance but also continues two or more
+  points dropped since the last accepted one, and is nearer to them, is dropped with them:
+  it is their source speaking (a second publisher whose samples starved the driver's for a few
+  milliseconds), not the arm.
 - For reference points also ``|dqd| <= max_velocity`` and ``|ddqd| <= max_acceleration``.
   A reference is usually checked without the jump rule (``jumps=False``): a new set-point
   is a command, not a measurement, and may step.
@@ -22,11 +25,23 @@ after ``recovery_points`` plausible points in a row (``'recovered'`` once). One 
 never locks out the real source: while points are being dropped, the checker follows the
 chain of dropped points that are plausible among themselves (within the envelope, each a
 plausible jump from the one before). When the source that gave the accepted point has
-been silent for ``implausible_limit`` points and such a chain is ``recovery_points``
-long, it becomes the new reference of the jump check: a bogus first sample, or an arm
-that really moved while its driver's samples were held back, is re-acquired instead of
+been silent for ``implausible_limit`` points (a fault) and such a chain is
+``recovery_points`` long and spans ``reacquire_time`` (50 ms) with no accepted point in
+it, it becomes the new reference of the jump check: a bogus first sample, or an arm that
+really moved while its driver's samples were held back, is re-acquired instead of
 faulting forever. Two sources that disagree (a second publisher with other positions)
-never form a chain: every point breaks the other's, and the fault stays.
+never form a chain for long: every accepted point of the one breaks the other's, and the
+fault stays.
+
+- **Breaks**: two sources interleaved on one topic also break the stream itself: a point
+  that jumps from the point received just before it (whatever became of that one) is a
+  break. A real driver's stream never breaks; a single bogus point (or a short burst of
+  them) breaks it twice, in and out. ``2 * implausible_limit`` breaks within
+  :data:`BREAK_WINDOW_S` are a fault too (``'conflicting sources'``), even when the
+  second source's points are the ones accepted (a second publisher at a higher rate, whose
+  jumps fit the allowance of a driver held back for a few milliseconds). The fault then
+  ends only once no point has broken the stream for :data:`BREAK_WINDOW_S`, after
+  ``recovery_points`` plausible points in a row (or a chain taken up).
 
 One check is a few comparisons per joint in one compiled call (about 1 us), cheap enough
 for every message of a 1 kHz driver.
@@ -43,6 +58,7 @@ True
 (2, 2, False)
 """
 
+import collections
 import math
 from dataclasses import dataclass
 
@@ -52,11 +68,13 @@ from numba import njit
 from aitsm_control.core.schema import INTEGER, PER_JOINT, ParamSpec
 
 __all__ = [
+    'BREAK_WINDOW_S',
     'DEFAULT_ENCODER_STEP_RAD',
     'DEFAULT_ENVELOPE_RAD',
     'DEFAULT_IMPLAUSIBLE_LIMIT',
     'DEFAULT_MAX_ACCELERATION',
     'DEFAULT_MAX_VELOCITY',
+    'DEFAULT_REACQUIRE_TIME_S',
     'DEFAULT_RECOVERY_POINTS',
     'ENVELOPE_MARGIN_RAD',
     'FAULTED',
@@ -83,6 +101,14 @@ DEFAULT_ENCODER_STEP_RAD = math.radians(0.045)
 DEFAULT_IMPLAUSIBLE_LIMIT = 5
 #: Default number of plausible points in a row that ends a fault (10 ms at 1 kHz).
 DEFAULT_RECOVERY_POINTS = 10
+#: Default time a chain of dropped points must span, with no accepted point in it, before
+#: it is taken up as the source [s]. A second publisher whose samples overwrite the
+#: driver's in a keep-last-1 queue starves the driver for a few samples at a time, not for
+#: 50 ms; a driver whose first sample was bogus is taken up 50 ms later.
+DEFAULT_REACQUIRE_TIME_S = 0.05
+
+#: Window over which breaks of the stream are counted [s].
+BREAK_WINDOW_S = 0.1
 
 FAULTED = 'faulted'
 RECOVERED = 'recovered'
@@ -161,6 +187,9 @@ class PlausibilityLimits:
         >= 1: implausible points in a row that are a fault.
     recovery_points : int
         >= 1: plausible points in a row that end a fault or re-acquire a source.
+    reacquire_time : float [s]
+        >= 0, finite: the time a chain must span, with no accepted point in it, to be
+        re-acquired as the source.
     """
 
     position_min: np.ndarray
@@ -170,6 +199,7 @@ class PlausibilityLimits:
     max_acceleration: np.ndarray
     implausible_limit: int = DEFAULT_IMPLAUSIBLE_LIMIT
     recovery_points: int = DEFAULT_RECOVERY_POINTS
+    reacquire_time: float = DEFAULT_REACQUIRE_TIME_S
 
     def __post_init__(self):
         n = None
@@ -205,6 +235,12 @@ class PlausibilityLimits:
                 raise ValueError(f'plausibility limit {name!r} = {v!r}: must be an integer '
                                  '>= 1')
             object.__setattr__(self, name, int(v))
+        t = self.reacquire_time
+        if (isinstance(t, bool) or not isinstance(t, (int, float, np.floating))
+                or not math.isfinite(t) or t < 0.0):
+            raise ValueError(f"plausibility limit 'reacquire_time' = {t!r}: must be finite "
+                             'and >= 0 [s]')
+        object.__setattr__(self, 'reacquire_time', float(t))
 
     @classmethod
     def default(cls, n_joints, **overrides):
@@ -267,15 +303,18 @@ class PlausibilityChecker:
     ----------
     state : {'waiting', 'ok', 'faulted'}
         ``waiting`` until the first accepted point.
-    dropped, faults, recoveries, reacquired : int
-        Points dropped, faults, ends of faults, and times a new source was taken up,
-        since construction.
+    dropped, faults, recoveries, reacquired, breaks : int
+        Points dropped, faults, ends of faults, times a new source was taken up, and
+        breaks of the stream (a point that jumps from the one received before it), since
+        construction.
     consecutive : int
         Points dropped in a row now.
     last_event : {None, 'faulted', 'recovered'}
         What the last :meth:`check` changed.
     last_reason : str or None
         Why the last dropped point was dropped.
+    fault_reason : str or None
+        Why the last fault began (the reason of the point that made it).
     """
 
     def __init__(self, limits, joint_names=None, jumps=True):
@@ -288,9 +327,11 @@ class PlausibilityChecker:
             raise ValueError(f'{len(self.joint_names)} joint names for {n} joints')
         self._codes = np.zeros(n, dtype=np.int64)
         self._chain_codes = np.zeros(n, dtype=np.int64)
-        self.dropped = self.faults = self.recoveries = self.reacquired = 0
+        self._break_codes = np.zeros(n, dtype=np.int64)
+        self._break_times = collections.deque()
+        self.dropped = self.faults = self.recoveries = self.reacquired = self.breaks = 0
         self.last_event = None
-        self.last_reason = None
+        self.last_reason = self.fault_reason = None
         self.forget()
 
     @property
@@ -309,8 +350,13 @@ class PlausibilityChecker:
         self.consecutive = 0
         self._good_run = 0
         self._chain_q = np.zeros(self.limits.n_joints)
-        self._chain_t = 0.0
+        self._chain_t = self._chain_t0 = 0.0
         self._chain_len = 0
+        self._seen_q = np.zeros(self.limits.n_joints)   # the point received last
+        self._seen_t = 0.0
+        self._has_seen = False
+        self._break_times.clear()
+        self._conflict = False   # breaks made a fault: no recovery until they stop
 
     def __call__(self, q, stamp_ns):
         """``check(q, stamp_ns * 1e-9)``: the form of a sample check of the control loop."""
@@ -345,18 +391,25 @@ class PlausibilityChecker:
                        lim.position_max,
                        lim.max_velocity, lim.encoder_step, dq, ddq,
                        lim.max_acceleration, self._codes)
+        ambiguous = (worst == _OK and self.jumps and self._chain_len >= 2
+                     and self._continues_chain(q, t))
+        if ambiguous:
+            worst = _JUMP
+        broke = self.jumps and worst != _OUTSIDE and self._break(q, t)
+        if self._conflict and t - self._break_times[-1] >= BREAK_WINDOW_S:
+            self._conflict = False   # no break for BREAK_WINDOW_S: one source again
         if worst == _OK:
-            self._accept(q, t)
+            self._accept(q, t, broke)
             return None
-        reason = self._reason(q, dt, dq, ddq)
+        reason = (self._reason(q, dt, dq, ddq) if not ambiguous else
+                  f'the point continues the {self._chain_len} dropped before it, not the '
+                  f'last accepted one ({dt * 1e3:.4g} ms ago): a second source')
         self.dropped += 1
         self.consecutive += 1
         self.last_reason = reason
         self._good_run = 0
         if self.consecutive >= lim.implausible_limit and self.state != 'faulted':
-            self.state = 'faulted'
-            self.faults += 1
-            self.last_event = FAULTED
+            self._fault(reason)
         if worst == _JUMP:
             if self._follow_chain(q, t, dq, ddq):
                 return None
@@ -364,7 +417,70 @@ class PlausibilityChecker:
             self._chain_len = 0
         return reason
 
-    def _accept(self, q, t):
+    def _continues_chain(self, q, t):
+        """Whether ``q``, plausible from the last accepted point, is a plausible jump from
+        the (two or more) points dropped since too, and nearer to them: then it is their source
+        speaking (a second publisher whose point fits the allowance grown while it
+        starved the driver), and it is dropped with them."""
+        lim = self.limits
+        if _check(q, max(t - self._chain_t, 0.0), self._chain_q, True, lim.position_min,
+                  lim.position_max, lim.max_velocity, lim.encoder_step, _NONE, _NONE,
+                  lim.max_acceleration, self._chain_codes) != _OK:
+            return False
+        return float(np.max(np.abs(q - self._chain_q))) < float(np.max(np.abs(q - self._q)))
+
+    def observe(self, q, t):
+        """A point refused before :meth:`check` (its stamp not later than the last accepted
+        one) still counts for the breaks of the stream: a second source whose points won
+        the stamp order must not hide the driver's, which then arrive as not later.
+
+        Parameters
+        ----------
+        q : (n,) ndarray [rad]
+        t : float [s]
+        """
+        if not self.jumps:
+            return
+        q = np.asarray(q, dtype=np.float64)
+        lim = self.limits
+        if not np.all((lim.position_min <= q) & (q <= lim.position_max)):
+            return
+        if self._break(q, t) and self.state == 'faulted':
+            self._good_run = 0
+
+    def _fault(self, reason):
+        self.fault_reason = reason
+        self.state = 'faulted'
+        self.faults += 1
+        self.last_event = FAULTED
+
+    def _break(self, q, t):
+        """Whether ``q`` (inside the envelope) jumps from the point received before it;
+        enough breaks within BREAK_WINDOW_S are a fault (two sources on one stream)."""
+        lim = self.limits
+        broke = self._has_seen and _check(
+            q, max(t - self._seen_t, 0.0), self._seen_q, True, lim.position_min,
+            lim.position_max, lim.max_velocity, lim.encoder_step, _NONE, _NONE,
+            lim.max_acceleration, self._break_codes) == _JUMP
+        self._seen_q[:] = q
+        self._seen_t = t
+        self._has_seen = True
+        if not broke:
+            return False
+        self.breaks += 1
+        times = self._break_times
+        times.append(t)
+        while times and times[0] < t - BREAK_WINDOW_S:
+            times.popleft()
+        if len(times) >= 2 * lim.implausible_limit:
+            self._good_run = 0
+            self._conflict = True
+            if self.state != 'faulted':
+                self._fault(f'conflicting sources: {len(times)} points jumped from the point '
+                            f'before them within {BREAK_WINDOW_S:g} s')
+        return True
+
+    def _accept(self, q, t, broke=False):
         self._q[:] = q
         self._t = t
         self._has_ref = True
@@ -372,6 +488,8 @@ class PlausibilityChecker:
         self._chain_len = 0
         if self.state == 'waiting':
             self.state = 'ok'
+        elif self.state == 'faulted' and (broke or self._conflict):
+            self._good_run = 0
         elif self.state == 'faulted':
             self._good_run += 1
             if self._good_run >= self.limits.recovery_points:
@@ -390,11 +508,16 @@ class PlausibilityChecker:
             lim.position_max, lim.max_velocity, lim.encoder_step, dq, ddq,
             lim.max_acceleration, codes) == _OK
         self._chain_len = self._chain_len + 1 if chained else 1
+        if not chained:
+            self._chain_t0 = t
         self._chain_q[:] = q
         self._chain_t = t
-        if self.state == 'faulted' and self._chain_len >= lim.recovery_points:
+        if (self.state == 'faulted' and not self._conflict
+                and self._chain_len >= lim.recovery_points
+                and t - self._chain_t0 >= lim.reacquire_time):
             # The old source has been silent long enough for a fault, and the chain is
-            # recovery_points long: it is the source now.
+            # recovery_points long and spans reacquire_time with no accepted point (each
+            # one resets the chain): it is the source now.
             self.reacquired += 1
             self.recoveries += 1
             self.last_event = RECOVERED

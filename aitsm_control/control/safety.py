@@ -257,13 +257,27 @@ class StampOrder:
         self._run_len = 0
 
     def accept(self, stamp_ns, now_ns=None):
-        """Whether ``stamp_ns`` is accepted; if so, it is the last stamp from now on.
+        """Whether ``stamp_ns`` is accepted; if so, it is the last stamp from now on
+        (:meth:`admit`, then :meth:`commit`).
 
         Parameters
         ----------
         stamp_ns : int [ns]
         now_ns : int [ns], optional
             The receiver's clock, for the tolerance.
+        """
+        if not self.admit(stamp_ns, now_ns):
+            return False
+        self.commit(stamp_ns)
+        return True
+
+    def admit(self, stamp_ns, now_ns=None):
+        """Whether ``stamp_ns`` passes the order and the tolerance, without remembering it.
+
+        The caller :meth:`commit` s the stamp once the sample has passed its other checks
+        too: a sample dropped later (implausible, from a second publisher) must not
+        advance the order, or its stamp, fresher than the driver's, would lock the driver
+        out. A refusal is counted here.
         """
         if (self.tolerance_ns is not None and now_ns is not None
                 and stamp_ns - now_ns > self.tolerance_ns):
@@ -281,10 +295,14 @@ class StampOrder:
                 self.not_later += 1
                 self.reason = 'not later than the last accepted one'
                 return False
+        return True
+
+    def commit(self, stamp_ns):
+        """Remember ``stamp_ns`` (admitted by :meth:`admit`) as the last accepted stamp."""
+        if self.last is not None and stamp_ns <= self.last:
             self.relocks += 1
         self._run_len = 0
         self.last = stamp_ns
-        return True
 
     def forget(self):
         self.last = None

@@ -170,7 +170,7 @@ class ControllerNode(Node):
             plausibility=PlausibilityChecker(params.plausibility_limits, names),
             reference_plausibility=PlausibilityChecker(params.plausibility_limits, names,
                                                        jumps=False),
-            stamp_tolerance=inputs['stamp_tolerance'])
+            stamp_tolerance=inputs['stamp_tolerance'], on_drop=self._on_sample_dropped)
         self.trajectory = TrajectoryInput(self.loop, self.get_logger(), params.velocity_limit)
         self._error_row = state_view[state_layout.FIELD_INDEX['e']]
         params.attach(self.loop, self.trajectory)
@@ -286,6 +286,23 @@ class ControllerNode(Node):
                     'with conflicting samples (allow_multiple_publishers is false): dropping '
                     'every JointState until one publisher is left')
         return None
+
+    def _on_sample_dropped(self, reason):
+        """A JointState was dropped: with more than one publisher on joint_states their
+        samples conflict from this sample on, not from the next periodic check (by then a
+        5 kHz second publisher has sent hundreds)."""
+        if self._allow_multiple or self._conflicting_publishers:
+            return
+        count = self.count_publishers(self._joint_states_topic)
+        if count <= 1:
+            return
+        self.joint_states_publishers = count
+        self._conflicting_publishers = True
+        self._quiet_checks = 0
+        self.get_logger().error(
+            f'{count} publishers on {self._joint_states_topic} with conflicting samples (a '
+            f'JointState dropped: {reason}): every JointState dropped until one publisher is '
+            'left (allow_multiple_publishers is false)')
 
     def _on_publisher_check(self):
         """Count the publishers on joint_states; conflicting ones are a fault.

@@ -113,7 +113,7 @@ def safety_status(loop, now, node_name, hardware_id, extra=None):
     elif loop.plausibility is not None and loop.plausibility.faulted:
         level, text = DiagnosticStatus.ERROR, (
             'implausible joint_states: commanding zero effort '
-            f'({loop.plausibility.last_reason})')
+            f'({loop.plausibility.fault_reason})')
     elif wd.state == 'waiting':
         level, text = DiagnosticStatus.OK, 'waiting for the first valid JointState'
     elif (loop.dropped or wd.trips or loop.nonfinite_torques or loop.position_limited_ticks

@@ -3,7 +3,7 @@
 :class:`TrajectoryInput` takes every ``trajectory_msgs/JointTrajectory`` the node receives on
 ``~/joint_trajectory``, checks it whole (:func:`aitsm_control.control.trajectory.
 validate_trajectory`: joints, times, array lengths, finite values, the position limits in
-force and ``velocity_limit``) and hands an accepted one to the loop as a
+force, or +-4 pi rad where a limit is unset, and ``velocity_limit``) and hands an accepted one to the loop as a
 :class:`~aitsm_control.control.reference_sources.TrajectorySource` (an empty one as a
 :class:`~aitsm_control.control.reference_sources.HoldSource`: stop where the reference is).
 A refused message never reaches the loop; the reason is logged (throttled), counted and shown
@@ -22,6 +22,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
 from aitsm_control.control.control_loop import WARN_PERIOD_S
+from aitsm_control.control.plausibility import DEFAULT_ENVELOPE_RAD
 from aitsm_control.control.reference_sources import HoldSource, TrajectorySource
 from aitsm_control.control.throttle import Throttle
 from aitsm_control.control.trajectory import TrajectoryRejected, validate_trajectory
@@ -84,6 +85,20 @@ class TrajectoryInput:
         self._refused_last = False    # the newest message was refused
         self._warn = Throttle(WARN_PERIOD_S)
 
+    @property
+    def position_min(self):
+        """(n,) ndarray [rad]: the lowest position a point may have: the joint limit in
+        force, or where it is unset the plausibility envelope's ``-4 pi`` (a point beyond it
+        would only be held point by point by the reference plausibility)."""
+        lower = self._loop.safety.position_lower
+        return np.where(np.isfinite(lower), lower, -DEFAULT_ENVELOPE_RAD)
+
+    @property
+    def position_max(self):
+        """(n,) ndarray [rad]: as :attr:`position_min`, the highest."""
+        upper = self._loop.safety.position_upper
+        return np.where(np.isfinite(upper), upper, DEFAULT_ENVELOPE_RAD)
+
     def on_message(self, msg):
         """A ``JointTrajectory`` arrived: validate it whole; in force from its start."""
         self.received += 1
@@ -97,8 +112,7 @@ class TrajectoryInput:
                 [_ns(p.time_from_start) * 1e-9 for p in points],
                 [p.positions for p in points], [p.velocities for p in points],
                 [p.accelerations for p in points],
-                position_min=loop.safety.position_lower,
-                position_max=loop.safety.position_upper,
+                position_min=self.position_min, position_max=self.position_max,
                 velocity_limit=self.velocity_limit)
         except TrajectoryRejected as exc:
             return self._reject(str(exc))
