@@ -3,9 +3,10 @@
 :class:`TrajectoryInput` takes every ``trajectory_msgs/JointTrajectory`` the node receives on
 ``~/joint_trajectory``, checks it whole (:func:`aitsm_control.control.trajectory.
 validate_trajectory`: joints, times, array lengths, finite values, the position limits in
-force, or +-4 pi rad where a limit is unset, and ``velocity_limit``) and hands an accepted one to the loop as a
-:class:`~aitsm_control.control.reference_sources.TrajectorySource` (an empty one as a
-:class:`~aitsm_control.control.reference_sources.HoldSource`: stop where the reference is).
+force, or +-4 pi rad where a limit is unset, and ``velocity_limit``) and hands an accepted
+one to the loop as a :class:`~aitsm_control.control.reference_sources.TrajectorySource`
+(an empty one as a :class:`~aitsm_control.control.reference_sources.HoldSource`: stop where
+the reference is).
 A refused message never reaches the loop; the reason is logged (throttled), counted and shown
 on ``diagnostics`` (:meth:`TrajectoryInput.status`), and the reference in force goes on.
 
