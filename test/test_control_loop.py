@@ -404,6 +404,25 @@ class TestTwoSources:
         assert r.loop.dropped == 1000
 
 
+class TestSuspend:
+    def test_a_suspended_input_commands_zero_until_a_sample_is_accepted(self, caplog):
+        r = LoopRig()
+        r.run(50)
+        assert r.faults[-1] == safety.FAULT_NONE and np.any(r.cmds[-1] != 0.0)
+        with caplog.at_level(logging.ERROR, logger=LOG):
+            r.loop.suspend('2 publishers on /joint_states with conflicting samples')
+            r.now += DT
+            r.tick()                         # no new sample: zero, not the last one again
+        assert r.faults[-1] == safety.FAULT_IMPLAUSIBLE
+        np.testing.assert_array_equal(r.cmds[-1], 0.0)
+        assert r.loop.suspended.startswith('2 publishers')
+        assert 'implausible JointStates (2 publishers on /joint_states' in caplog.text
+        r.run(1)                             # a sample accepted: the law restarts
+        assert r.loop.suspended is None
+        r.run(20)
+        assert r.faults[-1] == safety.FAULT_NONE and r.loop.implausible_faults == 1
+
+
 class TestBuffers:
     def test_the_command_and_the_state_are_written_in_place(self):
         state = np.zeros((len(state_layout.FIELDS), 2))

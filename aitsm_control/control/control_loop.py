@@ -222,6 +222,7 @@ class ControlLoop:
         self._last_good = np.zeros(n)       # the command of the last healthy tick
         self._law_reset_due = False         # the law faulted: reset it at the next tick
         self._implausible = False           # the sample plausibility was faulted last tick
+        self._suspended = None              # why suspend() stopped the input, if it did
         self._seed_last_good = False        # the next start seeds with self._last_good
         self._ref_held = np.zeros((3, n))   # the last plausible reference point
 
@@ -271,6 +272,12 @@ class ControlLoop:
     def running(self):
         """bool: the law has started (a valid sample arrived and a tick used it)."""
         return self._running
+
+    @property
+    def suspended(self):
+        """str or None: why :meth:`suspend` stopped the input, until a sample is accepted
+        again."""
+        return self._suspended
 
     @property
     def reference(self):
@@ -420,12 +427,27 @@ class ControlLoop:
         # order as it was, so that a second source's fresher stamps never lock the
         # driver out (its samples are refused by their content, the driver's still pass).
         self.stamps.commit(stamp_ns)
+        self._suspended = None
         self.watchdog.feed(now)
         self._q = q
         self._stamp_ns = stamp_ns
         self._names, self._velocity, self._effort = names, velocity, effort
         self.samples_received += 1
         return True
+
+    def suspend(self, reason):
+        """The caller found the input untrustworthy (two publishers with conflicting
+        samples): from the next tick, zero effort (``FAULT_IMPLAUSIBLE``) until a sample
+        is accepted again, instead of stepping on the last accepted one, which may be the
+        other source's, until the watchdog trips. The law then restarts as after an
+        implausibility fault.
+
+        Parameters
+        ----------
+        reason : str
+            For the log line.
+        """
+        self._suspended = str(reason)
 
     def reject(self, reason):
         """Drop a JointState the caller refused before it could be read (counted and
@@ -654,14 +676,13 @@ class ControlLoop:
         """Whether the sample plausibility is faulted (the tick then commands zero); its
         recovery restarts the law at this tick, as a timeout's does."""
         check = self.plausibility
-        if check is None:
-            return False
-        faulted = check.faulted
+        faulted = self._suspended or (check is not None and check.faulted)
         if faulted and not self._implausible:
             self.implausible_faults += 1
             if self._warn_implausible.ready():
+                reason = self._suspended or check.fault_reason
                 self._log.error(
-                    f'implausible JointStates ({check.fault_reason}): commanding zero effort '
+                    f'implausible JointStates ({reason}): commanding zero effort '
                     f'until plausible ones are back (fault {self.implausible_faults} since '
                     'start)')
         elif self._implausible and not faulted:

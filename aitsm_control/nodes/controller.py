@@ -299,6 +299,8 @@ class ControllerNode(Node):
         self.joint_states_publishers = count
         self._conflicting_publishers = True
         self._quiet_checks = 0
+        self.loop.suspend(f'{count} publishers on {self._joint_states_topic} with conflicting '
+                          'samples')
         self.get_logger().error(
             f'{count} publishers on {self._joint_states_topic} with conflicting samples (a '
             f'JointState dropped: {reason}): every JointState dropped until one publisher is '
@@ -327,6 +329,9 @@ class ControllerNode(Node):
         if count <= 1 or self._quiet_checks >= CONFLICT_CLEAR_CHECKS:
             self._conflicting_publishers = False
         elif conflict and not self._allow_multiple:
+            if not self._conflicting_publishers:
+                self.loop.suspend(f'{count} publishers on {self._joint_states_topic} with '
+                                  'conflicting samples')
             self._conflicting_publishers = True
 
     def _on_reference(self, msg):

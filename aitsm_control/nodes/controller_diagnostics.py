@@ -100,7 +100,8 @@ def safety_status(loop, now, node_name, hardware_id, extra=None):
     Returns
     -------
     diagnostic_msgs.msg.DiagnosticStatus
-        ERROR while joint_states has timed out or the samples are implausible, WARN after
+        ERROR while joint_states has timed out, the samples are implausible or the input is
+        suspended (conflicting publishers), WARN after
         dropped messages, timeouts, law faults, limits that acted or a non-finite torque,
         else OK.
     """
@@ -114,6 +115,9 @@ def safety_status(loop, now, node_name, hardware_id, extra=None):
         level, text = DiagnosticStatus.ERROR, (
             'implausible joint_states: commanding zero effort '
             f'({loop.plausibility.fault_reason})')
+    elif loop.suspended is not None:
+        level, text = DiagnosticStatus.ERROR, (
+            f'joint_states suspended: {loop.suspended}: commanding zero effort')
     elif wd.state == 'waiting':
         level, text = DiagnosticStatus.OK, 'waiting for the first valid JointState'
     elif (loop.dropped or wd.trips or loop.nonfinite_torques or loop.position_limited_ticks
