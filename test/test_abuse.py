@@ -473,14 +473,15 @@ def stepped_on(rows, q):
     return int(np.sum((rows['fault'] == 0) & np.all(rows['q'] == q, axis=1)))
 
 
-def check_hijack(rows, q, seq):
+def check_hijack(rows, q, seq, after_fault=False):
     """The law stepped on ``q`` (a second publisher's positions) for at most
-    MAX_HIJACKED_TICKS ticks, none after the first fault of ``rows``; returns the count."""
+    MAX_HIJACKED_TICKS ticks, and unless ``after_fault`` none after the first fault of
+    ``rows``; returns the count."""
     on = (rows['fault'] == 0) & np.all(rows['q'] == q, axis=1)
     count = int(np.sum(on))
     assert count <= MAX_HIJACKED_TICKS, (count, seq)
     faulted = np.flatnonzero(rows['fault'] != 0)
-    if faulted.size:
+    if faulted.size and not after_fault:
         assert not on[faulted[0]:].any(), seq
     return count
 
@@ -1060,7 +1061,10 @@ def test_with_multiple_publishers_allowed_conflicting_samples_are_implausible(ar
         lambda s: counter(s, 'implausible_faults') > counter(before, 'implausible_faults'),
         'the implausibility fault counted')
     report('8 conflicting publisher at 5 kHz, allow_multiple_publishers: true', back, band)
-    check_hijack(during, conflicting, seq)
+    # With the rule off nothing names the second publisher: while the driver's samples are
+    # starved (keep-last-1, a 5 kHz flood on two cores) its stream is the only one, and
+    # after 0.1 s without a break the fault may end on it for a few ticks.
+    check_hijack(during, conflicting, seq, after_fault=True)
     implausible = np.flatnonzero(during['fault'] == safety.FAULT_IMPLAUSIBLE)
     assert implausible.size, seq
     tail = during.between(during.mono[implausible[0]])

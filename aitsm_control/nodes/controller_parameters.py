@@ -71,9 +71,10 @@ INPUT_PARAMS = (
               upper=10.0, read_only=True),
     ParamSpec('allow_multiple_publishers', BOOL, '-', 'false: more than one publisher on '
               'joint_states whose samples conflict (dropped as invalid, out of order or '
-              'implausible) is a fault: every JointState is dropped (zero effort once '
-              'state_timeout passes) until one publisher is left or 0.5 s pass without a '
-              'conflicting sample. true: reported only.', default=False, read_only=True),
+              'implausible) is a fault from the first such sample: zero effort, every '
+              'JointState dropped until one publisher is left or 0.5 s pass without a '
+              'conflicting sample. true: reported only (the plausibility rules still '
+              'fault on two interleaved streams).', default=False, read_only=True),
 )
 
 
