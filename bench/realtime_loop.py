@@ -197,8 +197,9 @@ def analyse(window, cpu, wall, save=None):
     first = deserialize_message(states[0][0], Float64MultiArray)
     fields, joints = parse_labels(first.layout)
     nf, nj = len(fields), len(joints)
-    rows = np.array([np.asarray(deserialize_message(r[0], Float64MultiArray).data)
-                     for r in states]).reshape(len(states), nf, nj)[:, :, 0]
+    every_joint = np.array([np.asarray(deserialize_message(r[0], Float64MultiArray).data)
+                            for r in states]).reshape(len(states), nf, nj)
+    rows = every_joint[:, :, 0]
     idx = {name: i for i, name in enumerate(fields)}
     period = rows[:, idx['period']]
     compute = rows[:, idx['compute']]
@@ -242,7 +243,8 @@ def analyse(window, cpu, wall, save=None):
         out['sim_late_fraction'] = float(np.mean(js_period - NOMINAL > 0.5e-3))
     out['probe_lost'] = sum(_lost([r[3] for r in window[k]]) for k in window)
     if save:
-        np.savez_compressed(save, state=rows, fields=np.array(fields), cmd_stamp=stamps,
+        np.savez_compressed(save, state=rows, state_joints=every_joint,
+                            fields=np.array(fields), cmd_stamp=stamps,
                             cmd_received=received, cmd_source=source, js_source=js_stamps)
     for name, seconds in cpu.items():
         out[f'cpu_{name}_pct'] = 100.0 * seconds / wall

@@ -189,7 +189,9 @@ def test_rate_limit_starts_from_the_reported_effort(rig):
 
 
 def test_position_limit_zeroes_effort_pushing_further_out(rig):
-    r = rig()
+    # The position stage alone: with the default rate limit the law's answer to the zeroed
+    # joint (TDE sees the 0) would be ramped too, and flagged 1 + 2.
+    r = rig(effort_rate_limit=[0.0, 0.0])
     r.run(20)
     assert r.cmds[-1][0] > 5.0          # holding joint 1 up against gravity
     r.set(position_limits_upper=[0.05, math.inf])   # joint 1 (q = 0.1) is beyond it

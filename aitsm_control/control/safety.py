@@ -53,6 +53,7 @@ __all__ = [
     'FAULT_REFERENCE',
     'FAULT_STATE_TIMEOUT',
     'SAFETY_PARAMS',
+    'DEFAULT_EFFORT_RATE_LIMIT',
     'DIVERGED_POSITION',
     'DIVERGED_VELOCITY',
     'RECOVERED',
@@ -476,6 +477,12 @@ def limit_command(tau, previous, max_step, q, dq, lower, upper, limit, out, flag
     return _limit_command(tau, previous, max_step, q, dq, lower, upper, limit, out, flags)
 
 
+#: Default ``effort_rate_limit`` [N m/s]: the largest change of the command from one tick
+#: to the next over the trial matrix (every run, both laws, paper and tuned gains, offline)
+#: is 2009 N m/s (Controller 2, joint 2); 5x that never acts there, and still bounds a
+#: command that a bad sample or a late tick would make jump.
+DEFAULT_EFFORT_RATE_LIMIT = 10_000.0
+
 #: The controller's safety parameters (live), in the package's parameter schema.
 SAFETY_PARAMS = (
     ParamSpec('state_timeout', SCALAR, 's',
@@ -485,7 +492,11 @@ SAFETY_PARAMS = (
               default=0.01, upper=10.0, rule='>= 2/rate_hz'),
     ParamSpec('effort_rate_limit', PER_JOINT, 'N m/s',
               'Largest change of the commanded effort per second, applied after the law; '
-              '0 = off. Zero commands of a fault are not ramped.', lower=0.0, default=0.0),
+              '0 = off. Zero commands of a fault are not ramped.', lower=0.0,
+              default=DEFAULT_EFFORT_RATE_LIMIT,
+              note='not in the paper: 5x the largest step of the trial matrix (2009 N m/s, '
+              'paper and tuned gains of both laws), so it never acts there; +-40 N m to '
+              'the other sign takes 8 ms'),
     ParamSpec('position_limits_lower', PER_JOINT, 'rad',
               'Lower joint limit: at or below it (and not moving back), negative effort is '
               'set to 0 (ros2_control joint_limits rule); -inf = none.', default=-math.inf,
