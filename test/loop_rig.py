@@ -47,7 +47,7 @@ class LoopRig:
         The law's class (default the kind's); a subclass may misbehave on purpose.
     stamp_time : bool, optional
         As ``ControlLoop`` (``trigger: state``).
-    sample_checks : sequence, optional
+    sample_checks, plausibility : optional
         As ``ControlLoop``.
     **overrides
         Parameter values over the params file and the safety defaults.
@@ -61,7 +61,7 @@ class LoopRig:
     """
 
     def __init__(self, kind='aitsm', law_class=None, stamp_time=False, sample_checks=(),
-                 **overrides):
+                 plausibility=None, **overrides):
         self.values = params(kind)
         self.safety = {p.name: p.default_value(len(JOINTS)) for p in safety.SAFETY_PARAMS}
         for name, value in overrides.items():
@@ -69,7 +69,8 @@ class LoopRig:
         law = (law_class or CONTROLLER_CLASSES[kind])(make_gains(kind, self.values, DT))
         self.loop = ControlLoop(law, sinusoid(self.values),
                                 safety.check_safety_values(self.safety, len(JOINTS), DT),
-                                stamp_time=stamp_time, sample_checks=sample_checks)
+                                stamp_time=stamp_time, sample_checks=sample_checks,
+                                plausibility=plausibility)
         self.now = 0.0
         self.stamp_ns = T0_NS
         self.q = np.array(ARM_Q)

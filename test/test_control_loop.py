@@ -379,9 +379,7 @@ class TestTwoSources:
                   'implausible_limit': 5}
         plausible = PlausibilityChecker(limits_from(values, np.full(2, -np.inf),
                                                     np.full(2, np.inf)))
-        r = LoopRig()
-        r.loop.sample_checks = (plausible,)
-        r.loop.plausibility = plausible
+        r = LoopRig(plausibility=plausible)
         r.run(20)
         arm = np.asarray(ARM_Q)
         other = arm + [0.5, -0.5]

@@ -129,6 +129,23 @@ def test_timeout_commands_zero_every_tick_and_recovery_restarts_the_law(rig):
     assert safety_status(r.loop, r.now, 'controller', '/controller').level == diag.WARN
 
 
+def test_a_timeout_on_dropped_samples_says_why_they_are_dropped(rig):
+    # The arm is beyond the envelope: every sample is dropped, the watchdog trips, and
+    # diagnostics names the reason, not only the timeout.
+    from aitsm_control.control.plausibility import PlausibilityChecker, PlausibilityLimits
+    r = rig(plausibility=PlausibilityChecker(PlausibilityLimits.default(2)))
+    r.run(50)
+    r.q = np.array([20.0, 0.0])
+    r.run(30)
+    assert r.faults[-1] == safety.FAULT_STATE_TIMEOUT
+    diag = safety_status(r.loop, r.now, 'controller', '/controller')
+    assert diag.level == diag.ERROR
+    assert diag.message.startswith('joint_states timeout')
+    assert 'JointStates arrive but are dropped: joint1 q = 20 rad outside' in diag.message
+    values = {kv.key: kv.value for kv in diag.values}
+    assert values['last_drop_reason'].startswith('joint1 q = 20 rad outside')
+
+
 def test_a_stray_message_does_not_end_a_fault(rig):
     r = rig()
     r.run(50)

@@ -169,6 +169,11 @@ class ControlLoop:
         step with; state rows written.
     last_compute : float [s]
         Time the law's last step took.
+    last_drop_reason : str or None
+        Why the last dropped JointState was dropped (also while the watchdog has tripped:
+        why the samples that do arrive are not taken).
+    dropped_at_trip : int
+        ``dropped`` when the watchdog last tripped.
     """
 
     def __init__(self, law, reference, safety_values, *, stamp_time=False, logger=None,
@@ -227,6 +232,8 @@ class ControlLoop:
         self._ref_held = np.zeros((3, n))   # the last plausible reference point
 
         self.samples_received = 0
+        self.last_drop_reason = None
+        self.dropped_at_trip = 0
         self._samples_used = 0
         self.stale_ticks = 0
         self.dropped = 0
@@ -456,6 +463,7 @@ class ControlLoop:
 
     def _drop(self, reason, note=''):
         self.dropped += 1
+        self.last_drop_reason = reason
         if self._warn_drop.ready():
             self._log.warning(f'dropped a JointState ({self.dropped} so far{note}): {reason}')
         if self._on_drop is not None:
@@ -652,6 +660,7 @@ class ControlLoop:
         wd = self.watchdog
         event = wd.check(watch_now, late=late)
         if event == safety.TRIPPED:
+            self.dropped_at_trip = self.dropped
             self.stamps.forget()  # a restarted driver's clock may start over
             if self.plausibility is not None:
                 # Nothing was accepted for state_timeout: the arm may be anywhere, and the

@@ -111,6 +111,8 @@ def safety_status(loop, now, node_name, hardware_id, extra=None):
         level, text = DiagnosticStatus.ERROR, (
             f'joint_states timeout: no valid JointState for {age * 1e3:.0f} ms, '
             'commanding zero effort')
+        if loop.last_drop_reason is not None and loop.dropped > loop.dropped_at_trip:
+            text += f' (JointStates arrive but are dropped: {loop.last_drop_reason})'
     elif loop.plausibility is not None and loop.plausibility.faulted:
         level, text = DiagnosticStatus.ERROR, (
             'implausible joint_states: commanding zero effort '
@@ -144,6 +146,7 @@ def safety_status(loop, now, node_name, hardware_id, extra=None):
         'implausible_faults': loop.implausible_faults,
         'implausible_references': loop.implausible_references,
         'dropped_stamp_ahead': loop.dropped_stamp_ahead,
+        'last_drop_reason': loop.last_drop_reason or 'none',
     }
     values.update(extra or {})
     return _status(level, f'{node_name}: safety', text, hardware_id, values)
