@@ -84,7 +84,8 @@ FAULT_NAMES = {
     FAULT_NONE: 'ok',
     FAULT_STATE_TIMEOUT: 'joint_states timeout: commanding zero effort',
     FAULT_NONFINITE: 'non-finite torque from the law: commanded zero this tick',
-    FAULT_IMPLAUSIBLE: 'implausible joint_states: commanding zero effort',
+    FAULT_IMPLAUSIBLE: ('implausible or suspended joint_states (conflicting sources): '
+                        'commanding zero effort'),
     FAULT_LAW: 'law state non-finite or absurd: commanded zero this tick, law reset',
     FAULT_REFERENCE: 'implausible reference: holding the last plausible one',
 }
