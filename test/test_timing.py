@@ -379,3 +379,53 @@ def test_the_last_part_before_a_deadline_polls_instead_of_sleeping():
     sleeps = [t for t in timeouts if t > 0]
     assert sleeps and max(sleeps) <= DT - 0.3e-3 + 1e-12  # never sleeps into the spin window
     assert sum(t == 0.0 for t in timeouts) >= 8 * 25       # ~30 polls per tick
+
+
+@pytest.mark.parametrize('kind', ['events', 'single'])
+def test_spin_once_ends_the_spin_when_the_context_is_shut_down(kind):
+    # Both real executors raise from spin_once on a context shut down under them (the
+    # EventsExecutor ExternalShutdownException, which the nodes' main() handles; the
+    # single-threaded one RCLError, a RuntimeError): spin_once reports the end instead.
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import ExternalShutdownException
+
+    from aitsm_control.ros import spinning
+
+    context = Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node('spin_once_shutdown', context=context)
+    executor = spinning.make_executor(kind, context)
+    executor.add_node(node)
+    rclpy.shutdown(context=context)
+    try:
+        assert spinning.spin_once(executor, context, None, 0.01) is False
+    except ExternalShutdownException:
+        assert kind == 'events'
+
+
+@pytest.mark.parametrize('kind', ['events', 'single'])
+def test_spin_once_lets_a_real_error_through(kind):
+    import rclpy
+    from rclpy.context import Context
+
+    from aitsm_control.ros import spinning
+
+    context = Context()
+    rclpy.init(context=context)
+    try:
+        node = rclpy.create_node('spin_once_error', context=context)
+
+        def broken():
+            raise RuntimeError('broken callback')
+
+        node.create_timer(0.001, broken)
+        executor = spinning.make_executor(kind, context)
+        executor.add_node(node)
+        with pytest.raises(RuntimeError, match='broken callback'):
+            for _ in range(100):
+                spinning.spin_once(executor, context, None, 0.01)
+        executor.shutdown()
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)

@@ -59,7 +59,7 @@ SPIN_TIMEOUT_S = 0.1
 
 __all__ = ['DEFAULT_EXECUTOR', 'EXECUTORS', 'BackgroundNode', 'StopRequest', 'executor_param',
            'make_executor', 'set_timer_slack', 'set_timer_slack_from_env', 'spin',
-           'spin_with_deadlines']
+           'spin_once', 'spin_with_deadlines']
 
 
 def executor_param(default=DEFAULT_EXECUTOR, note=''):
@@ -195,13 +195,32 @@ def spin(node, kind, stop=None, tick=None):
         if tick is not None:
             spin_with_deadlines(executor, context, stop, *tick)
         while context.ok() and not (stop is not None and stop.requested):
-            executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
+            if not spin_once(executor, context, stop, SPIN_TIMEOUT_S):
+                break
     finally:
         try:
             executor.remove_node(node)
         except Exception:  # noqa: BLE001 - the context may be gone already
             pass
         executor.shutdown(timeout_sec=1.0)
+
+
+def spin_once(executor, context, stop, timeout_sec):
+    """``executor.spin_once(timeout_sec)``; returns False if it raised because the context
+    shut down (or a stop was requested) during the call.
+
+    rclpy's EventsExecutor can raise from ``spin_once`` when Ctrl-C shuts the context down
+    while it is handling an event (seen on a simulator stopped with SIGINT under load:
+    ``RuntimeError: Unable to convert call argument '0' to Python object``): that is the end
+    of the spin, not a failure. Raised at any other time, the error is real and propagates.
+    """
+    try:
+        executor.spin_once(timeout_sec=timeout_sec)
+    except RuntimeError:
+        if context.ok() and not (stop is not None and stop.requested):
+            raise
+        return False
+    return True
 
 
 def spin_with_deadlines(executor, context, stop, callback, period, spin=0.0,
@@ -222,10 +241,12 @@ def spin_with_deadlines(executor, context, stop, callback, period, spin=0.0,
     while context.ok() and not (stop is not None and stop.requested):
         remaining = next_t - clock()
         if remaining > spin:
-            executor.spin_once(timeout_sec=min(remaining - spin, SPIN_TIMEOUT_S))
+            if not spin_once(executor, context, stop, min(remaining - spin, SPIN_TIMEOUT_S)):
+                return
             continue
         if remaining > 0.0:
-            executor.spin_once(timeout_sec=0.0)
+            if not spin_once(executor, context, stop, 0.0):
+                return
             continue
         callback()
         next_t += period
