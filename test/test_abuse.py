@@ -468,16 +468,21 @@ def longest_run(mask):
     return int((edges[1::2] - edges[::2]).max())
 
 
+def stepped_on_mask(rows, q):
+    """Per row: the law stepped (fault 0) with the measured position ``q``."""
+    return (rows['fault'] == 0) & np.all(rows['q'] == q, axis=1)
+
+
 def stepped_on(rows, q):
     """Ticks on which the law stepped (fault 0) with the measured position ``q``."""
-    return int(np.sum((rows['fault'] == 0) & np.all(rows['q'] == q, axis=1)))
+    return int(np.sum(stepped_on_mask(rows, q)))
 
 
 def check_hijack(rows, q, seq, after_fault=False):
     """The law stepped on ``q`` (a second publisher's positions) for at most
     MAX_HIJACKED_TICKS ticks, and unless ``after_fault`` none after the first fault of
     ``rows``; returns the count."""
-    on = (rows['fault'] == 0) & np.all(rows['q'] == q, axis=1)
+    on = stepped_on_mask(rows, q)
     count = int(np.sum(on))
     assert count <= MAX_HIJACKED_TICKS, (count, seq)
     faulted = np.flatnonzero(rows['fault'] != 0)

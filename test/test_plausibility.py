@@ -256,3 +256,12 @@ def test_bad_limits_are_refused(overrides, message):
 def test_docstring_examples():
     result = doctest.testmod(plausibility)
     assert result.attempted > 0 and result.failed == 0
+
+
+def test_envelope_by_hand():
+    lo, hi = plausibility.envelope([-1.0, -math.inf], [math.inf, 2.0], 0.1)
+    np.testing.assert_allclose(lo, [-1.1, -DEFAULT_ENVELOPE_RAD], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(hi, [DEFAULT_ENVELOPE_RAD, 2.1], rtol=0, atol=1e-15)
+    lo, hi = plausibility.envelope([-1.0, -math.inf], [math.inf, 2.0])
+    np.testing.assert_array_equal(lo, [-1.0, -DEFAULT_ENVELOPE_RAD])
+    np.testing.assert_array_equal(hi, [DEFAULT_ENVELOPE_RAD, 2.0])

@@ -685,7 +685,7 @@ class ControlLoop:
         """Whether the sample plausibility is faulted (the tick then commands zero); its
         recovery restarts the law at this tick, as a timeout's does."""
         check = self.plausibility
-        faulted = self._suspended or (check is not None and check.faulted)
+        faulted = self._suspended is not None or (check is not None and check.faulted)
         if faulted and not self._implausible:
             self.implausible_faults += 1
             if self._warn_implausible.ready():

@@ -82,6 +82,7 @@ __all__ = [
     'RECOVERED',
     'PlausibilityChecker',
     'PlausibilityLimits',
+    'envelope',
     'limits_from',
 ]
 
@@ -143,6 +144,27 @@ PLAUSIBILITY_PARAMS = (
 )
 
 
+def envelope(position_lower, position_upper, margin=0.0):
+    """The positions a joint may have: its limits widened by ``margin``, or
+    +-:data:`DEFAULT_ENVELOPE_RAD` where a limit is unset.
+
+    Parameters
+    ----------
+    position_lower, position_upper : (n,) array_like [rad]
+        The joint limits (``-inf`` / ``inf`` where unset).
+    margin : float [rad], optional
+        Added outside each finite limit (0: the limits themselves).
+
+    Returns
+    -------
+    (lo, hi) : two (n,) ndarray [rad]
+    """
+    lower = np.asarray(position_lower, dtype=np.float64)
+    upper = np.asarray(position_upper, dtype=np.float64)
+    return (np.where(np.isfinite(lower), lower - margin, -DEFAULT_ENVELOPE_RAD),
+            np.where(np.isfinite(upper), upper + margin, DEFAULT_ENVELOPE_RAD))
+
+
 def limits_from(values, position_lower, position_upper):
     """The :class:`PlausibilityLimits` of the controller's parameters.
 
@@ -153,10 +175,7 @@ def limits_from(values, position_lower, position_upper):
     position_lower, position_upper : (n,) ndarray [rad]
         The joint limits (``-inf`` / ``inf`` where unset).
     """
-    lo = np.where(np.isfinite(position_lower), position_lower - ENVELOPE_MARGIN_RAD,
-                  -DEFAULT_ENVELOPE_RAD)
-    hi = np.where(np.isfinite(position_upper), position_upper + ENVELOPE_MARGIN_RAD,
-                  DEFAULT_ENVELOPE_RAD)
+    lo, hi = envelope(position_lower, position_upper, ENVELOPE_MARGIN_RAD)
     n = lo.shape[0]
     return PlausibilityLimits.default(
         n, position_min=lo, position_max=hi,
@@ -395,7 +414,7 @@ class PlausibilityChecker:
                      and self._continues_chain(q, t))
         if ambiguous:
             worst = _JUMP
-        broke = self.jumps and worst != _OUTSIDE and self._break(q, t)
+        broke = self.jumps and self._break(q, t)
         if self._conflict and t - self._break_times[-1] >= BREAK_WINDOW_S:
             self._conflict = False   # no break for BREAK_WINDOW_S: one source again
         if worst == _OK:
@@ -439,13 +458,7 @@ class PlausibilityChecker:
         q : (n,) ndarray [rad]
         t : float [s]
         """
-        if not self.jumps:
-            return
-        q = np.asarray(q, dtype=np.float64)
-        lim = self.limits
-        if not np.all((lim.position_min <= q) & (q <= lim.position_max)):
-            return
-        if self._break(q, t) and self.state == 'faulted':
+        if self.jumps and self._break(np.asarray(q, dtype=np.float64), t) and self.faulted:
             self._good_run = 0
 
     def _fault(self, reason):
@@ -455,13 +468,16 @@ class PlausibilityChecker:
         self.last_event = FAULTED
 
     def _break(self, q, t):
-        """Whether ``q`` (inside the envelope) jumps from the point received before it;
-        enough breaks within BREAK_WINDOW_S are a fault (two sources on one stream)."""
+        """Whether ``q`` jumps from the point received before it; enough breaks within
+        BREAK_WINDOW_S are a fault (two sources on one stream). A point with a joint
+        outside the envelope is not a break and is not remembered as the point received."""
         lim = self.limits
-        broke = self._has_seen and _check(
-            q, max(t - self._seen_t, 0.0), self._seen_q, True, lim.position_min,
-            lim.position_max, lim.max_velocity, lim.encoder_step, _NONE, _NONE,
-            lim.max_acceleration, self._break_codes) == _JUMP
+        codes = self._break_codes
+        broke = _check(q, max(t - self._seen_t, 0.0), self._seen_q, self._has_seen,
+                       lim.position_min, lim.position_max, lim.max_velocity, lim.encoder_step,
+                       _NONE, _NONE, lim.max_acceleration, codes) == _JUMP
+        if np.any(codes == _OUTSIDE):
+            return False
         self._seen_q[:] = q
         self._seen_t = t
         self._has_seen = True

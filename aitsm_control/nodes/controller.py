@@ -287,6 +287,13 @@ class ControllerNode(Node):
                     'every JointState until one publisher is left')
         return None
 
+    def _enter_conflict(self, count):
+        """Publishers on joint_states conflict: drop every JointState from now on and
+        command zero at once (the loop's input is suspended until a sample is accepted)."""
+        self._conflicting_publishers = True
+        self.loop.suspend(f'{count} publishers on {self._joint_states_topic} with conflicting '
+                          'samples')
+
     def _on_sample_dropped(self, reason):
         """A JointState was dropped: with more than one publisher on joint_states their
         samples conflict from this sample on, not from the next periodic check (by then a
@@ -297,10 +304,8 @@ class ControllerNode(Node):
         if count <= 1:
             return
         self.joint_states_publishers = count
-        self._conflicting_publishers = True
         self._quiet_checks = 0
-        self.loop.suspend(f'{count} publishers on {self._joint_states_topic} with conflicting '
-                          'samples')
+        self._enter_conflict(count)
         self.get_logger().error(
             f'{count} publishers on {self._joint_states_topic} with conflicting samples (a '
             f'JointState dropped: {reason}): every JointState dropped until one publisher is '
@@ -328,11 +333,8 @@ class ControllerNode(Node):
         self.joint_states_publishers = count
         if count <= 1 or self._quiet_checks >= CONFLICT_CLEAR_CHECKS:
             self._conflicting_publishers = False
-        elif conflict and not self._allow_multiple:
-            if not self._conflicting_publishers:
-                self.loop.suspend(f'{count} publishers on {self._joint_states_topic} with '
-                                  'conflicting samples')
-            self._conflicting_publishers = True
+        elif conflict and not self._allow_multiple and not self._conflicting_publishers:
+            self._enter_conflict(count)
 
     def _on_reference(self, msg):
         try:

@@ -23,7 +23,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
 from aitsm_control.control.control_loop import WARN_PERIOD_S
-from aitsm_control.control.plausibility import DEFAULT_ENVELOPE_RAD
+from aitsm_control.control.plausibility import envelope
 from aitsm_control.control.reference_sources import HoldSource, TrajectorySource
 from aitsm_control.control.throttle import Throttle
 from aitsm_control.control.trajectory import TrajectoryRejected, validate_trajectory
@@ -87,18 +87,11 @@ class TrajectoryInput:
         self._warn = Throttle(WARN_PERIOD_S)
 
     @property
-    def position_min(self):
-        """(n,) ndarray [rad]: the lowest position a point may have: the joint limit in
-        force, or where it is unset the plausibility envelope's ``-4 pi`` (a point beyond it
+    def position_bounds(self):
+        """``(position_min, position_max)``, two (n,) ndarray [rad]: the joint limits in
+        force, or where one is unset the plausibility envelope's +-4 pi (a point beyond it
         would only be held point by point by the reference plausibility)."""
-        lower = self._loop.safety.position_lower
-        return np.where(np.isfinite(lower), lower, -DEFAULT_ENVELOPE_RAD)
-
-    @property
-    def position_max(self):
-        """(n,) ndarray [rad]: as :attr:`position_min`, the highest."""
-        upper = self._loop.safety.position_upper
-        return np.where(np.isfinite(upper), upper, DEFAULT_ENVELOPE_RAD)
+        return envelope(self._loop.safety.position_lower, self._loop.safety.position_upper)
 
     def on_message(self, msg):
         """A ``JointTrajectory`` arrived: validate it whole; in force from its start."""
@@ -107,13 +100,14 @@ class TrajectoryInput:
         if not loop.running:
             return self._reject('the controller has not started yet (no valid joint_states)')
         points = msg.points
+        position_min, position_max = self.position_bounds
         try:
             traj = validate_trajectory(
                 loop.joint_names, msg.joint_names,
                 [_ns(p.time_from_start) * 1e-9 for p in points],
                 [p.positions for p in points], [p.velocities for p in points],
                 [p.accelerations for p in points],
-                position_min=self.position_min, position_max=self.position_max,
+                position_min=position_min, position_max=position_max,
                 velocity_limit=self.velocity_limit)
         except TrajectoryRejected as exc:
             return self._reject(str(exc))
