@@ -47,7 +47,7 @@ class LoopRig:
         The law's class (default the kind's); a subclass may misbehave on purpose.
     stamp_time : bool, optional
         As ``ControlLoop`` (``trigger: state``).
-    sample_checks, plausibility : optional
+    sample_checks, plausibility, tde_torque : optional
         As ``ControlLoop``.
     **overrides
         Parameter values over the params file and the safety defaults.
@@ -61,7 +61,7 @@ class LoopRig:
     """
 
     def __init__(self, kind='aitsm', law_class=None, stamp_time=False, sample_checks=(),
-                 plausibility=None, **overrides):
+                 plausibility=None, tde_torque='commanded', **overrides):
         self.values = params(kind)
         self.safety = {p.name: p.default_value(len(JOINTS)) for p in safety.SAFETY_PARAMS}
         for name, value in overrides.items():
@@ -70,7 +70,7 @@ class LoopRig:
         self.loop = ControlLoop(law, sinusoid(self.values),
                                 safety.check_safety_values(self.safety, len(JOINTS), DT),
                                 stamp_time=stamp_time, sample_checks=sample_checks,
-                                plausibility=plausibility)
+                                plausibility=plausibility, tde_torque=tde_torque)
         self.now = 0.0
         self.stamp_ns = T0_NS
         self.q = np.array(ARM_Q)

@@ -403,16 +403,20 @@ class TestTwoSources:
 
 
 class TestSuspend:
-    def test_a_suspended_input_commands_zero_until_a_sample_is_accepted(self, caplog):
-        r = LoopRig()
+    def test_a_suspended_input_is_a_fault_until_a_sample_is_accepted(self, caplog):
+        r = LoopRig(fault_hold_time=0.005)
         r.run(50)
         assert r.faults[-1] == safety.FAULT_NONE and np.any(r.cmds[-1] != 0.0)
+        last_healthy = r.cmds[-1].copy()
         with caplog.at_level(logging.ERROR, logger=LOG):
             r.loop.suspend('2 publishers on /joint_states with conflicting samples')
-            r.now += DT
-            r.tick()                         # no new sample: zero, not the last one again
-        assert r.faults[-1] == safety.FAULT_IMPLAUSIBLE
-        np.testing.assert_array_equal(r.cmds[-1], 0.0)
+            for _ in range(8):               # no new sample: the law does not step on it
+                r.now += DT
+                r.tick()
+        assert r.faults[-8:] == [safety.FAULT_IMPLAUSIBLE] * 8
+        # The last healthy command for fault_hold_time (5 ms), then zero.
+        np.testing.assert_array_equal(r.cmds[-8:-3], [last_healthy] * 5)
+        np.testing.assert_array_equal(r.cmds[-3:], np.zeros((3, 2)))
         assert r.loop.suspended.startswith('2 publishers')
         assert 'implausible JointStates (2 publishers on /joint_states' in caplog.text
         r.run(1)                             # a sample accepted: the law restarts

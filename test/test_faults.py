@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rclpy
-from loop_rig import DT, JOINTS, LoopRig
+from loop_rig import ARM_Q, DT, JOINTS, LoopRig
 from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -37,6 +37,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from aitsm_control.control import safety, state_layout
+from aitsm_control.control.loop_modes import Mode
 from aitsm_control.core import AitsmController
 from aitsm_control.nodes.controller import ControllerNode
 from aitsm_control.nodes.controller_diagnostics import safety_status
@@ -86,7 +87,7 @@ class BreakableLaw(AitsmController):
 
 
 def test_timeout_commands_zero_every_tick_and_recovery_restarts_the_law(rig):
-    r = rig()
+    r = rig(fault_hold_time=0.0)                 # zero from the first fault tick
     r.run(300)                                   # theta and the integral move away from 0
     before = r.states[-1]
     assert np.all(before['theta'] > 0.0) and before['fault'][0] == 0
@@ -109,7 +110,9 @@ def test_timeout_commands_zero_every_tick_and_recovery_restarts_the_law(rig):
     assert diag.level == diag.ERROR and 'timeout' in diag.message
     assert {kv.key: kv.value for kv in diag.values}['timeouts'] == '1'
 
-    # The driver comes back at a new pose, reporting zero effort (it applied our zeros).
+    # The driver comes back at a new pose, far from the setpoint, reporting zero effort
+    # (it applied our zeros): the arm is held where it is, TDE from the last healthy torque.
+    last_healthy = cmds[detected - 1]
     r.q = np.array([0.3, 0.2])
     r.effort = np.zeros(2)
     n = len(r.cmds)
@@ -123,10 +126,125 @@ def test_timeout_commands_zero_every_tick_and_recovery_restarts_the_law(rig):
     assert first['t'][0] < 0.005                       # reference time restarted
     np.testing.assert_array_equal(first['q'], r.q)      # reset at the new q
     assert np.all(first['theta'] < 0.01)                # theta back at theta0 = 0
-    np.testing.assert_array_equal(first['w_hat'], r.effort)  # TDE history from the effort
+    np.testing.assert_array_equal(first['w_hat'], last_healthy)  # not the reported zeros
     assert not np.all(cmds[back:] == 0.0)
     assert states[-1]['faults'][0] == 1
+    assert r.loop.reholds == 1 and r.loop.resumes == 0
     assert safety_status(r.loop, r.now, 'controller', '/controller').level == diag.WARN
+
+
+HELD_POSE = {'reference_amplitude': [0.0, 0.0], 'reference_offset': list(ARM_Q)}
+
+
+def test_a_fault_sends_the_last_healthy_command_for_fault_hold_time_then_zero(rig):
+    r = rig(fault_hold_time=0.05)
+    r.run(300)
+    n = len(r.cmds)
+    r.run(100, feed=False)
+    cmds, faults = np.array(r.cmds[n:]), r.faults[n:]
+    detected = faults.index(safety.FAULT_STATE_TIMEOUT)
+    last_healthy = cmds[detected - 1]   # the law stepped on the last sample until then
+    assert set(faults[detected:]) == {safety.FAULT_STATE_TIMEOUT}
+    # The fault began at the detecting tick; 1 ms a tick: 50 ticks less than 50 ms after.
+    np.testing.assert_array_equal(cmds[detected:detected + 50], [last_healthy] * 50)
+    assert np.all(cmds[detected + 50:] == 0.0) and len(cmds) > detected + 60
+    assert r.loop.mode == Mode.FAULT
+    assert r.loop.modes.fault_age(r.now) == pytest.approx(0.1 - detected * DT, abs=2 * DT)
+
+
+def test_a_short_gap_resumes_the_setpoint_in_force_from_the_last_healthy_torque(rig):
+    r = rig(**HELD_POSE)               # the setpoint is the rig's pose: the arm is on it
+    r.run(300)
+    t_before = r.states[-1]['t'][0]
+    r.effort = np.zeros(2)             # what a drive that applied zeros would report
+    n = len(r.cmds)
+    r.run(50, feed=False)              # a 50 ms gap
+    r.run(30)
+    states = r.states[n:]
+    detected = r.faults[n:].index(safety.FAULT_STATE_TIMEOUT)
+    last_healthy = r.cmds[n + detected - 1]
+    back = next(i for i in range(detected, len(states)) if states[i]['fault'][0] == 0)
+    first = states[back]
+    assert r.loop.resumes == 1 and r.loop.reholds == 0 and r.loop.mode == Mode.RUNNING
+    # The reference time goes on (no restart at 0), the law from the last healthy torque.
+    assert first['t'][0] == pytest.approx(t_before + (back + 1) * DT, abs=1e-9)
+    np.testing.assert_array_equal(first['w_hat'], last_healthy)
+    # Never a zero command: the gap was shorter than fault_hold_time.
+    assert not np.any(np.all(np.array(r.cmds[n:]) == 0.0, axis=1))
+
+
+def test_a_long_fault_or_a_far_arm_holds_where_the_arm_is(rig):
+    for overrides, q_back in (({'resume_max_fault': 0.02}, ARM_Q),
+                              ({}, (ARM_Q[0] + 0.06, ARM_Q[1]))):
+        r = rig(**HELD_POSE, **overrides)
+        r.run(300)
+        n = len(r.cmds)
+        r.run(50, feed=False)
+        r.q = np.array(q_back)
+        r.run(30)
+        states = r.states[n:]
+        detected = r.faults[n:].index(safety.FAULT_STATE_TIMEOUT)
+        first = next(s for s in states[detected:] if s['fault'][0] == 0)
+        assert r.loop.reholds == 1 and r.loop.resumes == 0
+        assert first['t'][0] < 0.0015                      # the reference time from 0
+        np.testing.assert_array_equal(first['q'], q_back)
+        np.testing.assert_array_equal(first['w_hat'], r.cmds[n + detected - 1])
+
+
+def test_a_reset_asked_during_a_fault_is_the_restart_that_ends_it(rig):
+    r = rig(**HELD_POSE)
+    r.run(300)
+    r.run(30, feed=False)
+    assert r.loop.mode == Mode.FAULT
+    assert r.loop.request_reset() and r.loop.mode == Mode.FAULT
+    r.run(30)
+    assert r.loop.mode == Mode.RUNNING and r.loop.resumes == r.loop.reholds == 0
+    first = next(s for s in r.states[-30:] if s['fault'][0] == 0)
+    assert first['t'][0] < 0.0015
+    np.testing.assert_array_equal(first['w_hat'], r.effort)   # a reset: the reported effort
+
+
+def test_a_law_fault_holds_the_last_healthy_command_for_one_tick_and_resumes(rig):
+    class FaultOnce(AitsmController):
+        trip = False
+
+        def step(self, q, qd, dqd, ddqd):
+            tau = super().step(q, qd, dqd, ddqd)
+            if self.trip:
+                self.trip = False
+                self.status = 1   # what the health check sets for a non-finite state
+            return tau
+
+    r = rig(law_class=FaultOnce, **HELD_POSE)
+    r.run(100)
+    last_healthy = r.cmds[-1].copy()
+    r.loop.law.trip = True
+    r.run(5)
+    assert r.faults[-5:] == [safety.FAULT_LAW] + [safety.FAULT_NONE] * 4
+    np.testing.assert_array_equal(r.cmds[-5], last_healthy)
+    assert r.loop.law_faults == 1 and r.loop.resumes == 1
+    np.testing.assert_array_equal(r.states[-4]['w_hat'], last_healthy)
+
+
+def test_tde_torque_applied_takes_the_reported_effort_as_the_last_torque(rig):
+    # q constant: ddq = 0 after 2d ticks and w_hat[k] = tau[k - d] (d = 2). With
+    # tde_torque: applied, tau[k - d] is what the sample after that step reported.
+    r = rig(tde_torque='applied', acceleration_cutoff_hz=0.0)
+    r.run(20)
+    r.effort = np.array([7.0, -3.0])      # a drive that applies something else
+    r.run(10)
+    np.testing.assert_array_equal(r.states[-1]['w_hat'], r.effort)
+    c = rig(acceleration_cutoff_hz=0.0)  # commanded: its own commands, whatever is reported
+    c.run(20)
+    c.effort = np.array([7.0, -3.0])
+    c.run(10)
+    np.testing.assert_array_equal(c.states[-1]['w_hat'], c.cmds[-1 - 2])
+    # A non-finite or missing report is not taken: the commanded torque stays.
+    r.effort = np.array([math.nan, 1.0])
+    r.run(10)
+    np.testing.assert_array_equal(r.states[-1]['w_hat'], r.cmds[-1 - 2])
+    with pytest.raises(ValueError, match="tde_torque 'measured'"):
+        rig(tde_torque='measured')
 
 
 def test_a_timeout_on_dropped_samples_says_why_they_are_dropped(rig):
@@ -147,7 +265,7 @@ def test_a_timeout_on_dropped_samples_says_why_they_are_dropped(rig):
 
 
 def test_a_stray_message_does_not_end_a_fault(rig):
-    r = rig()
+    r = rig(fault_hold_time=0.0)
     r.run(50)
     r.run(20, feed=False)
     assert r.states[-1]['fault'][0] == 1
@@ -159,7 +277,7 @@ def test_a_stray_message_does_not_end_a_fault(rig):
 
 
 def test_stamps_that_do_not_increase_are_dropped_and_never_reach_the_law(rig):
-    r = rig()
+    r = rig(fault_hold_time=0.0)
     r.run(20)
     dropped = r.states[-1]['dropped'][0]
     for k in range(30):           # between good samples: replays and stamps from the past
@@ -253,7 +371,7 @@ def test_state_timeout_is_validated_and_live(rig):
 
 
 def test_trigger_state_runs_the_watchdog_on_its_own_timer(rig):
-    r = rig(stamp_time=True)            # the law steps on each message: no tick timer
+    r = rig(stamp_time=True, fault_hold_time=0.0)  # the law steps on each message
     for _ in range(20):
         r.now += DT
         r.feed()
@@ -315,11 +433,14 @@ def test_the_node_with_trigger_state_runs_the_watchdog_on_its_own_timer(ros_cont
         msg.header.stamp.sec, msg.header.stamp.nanosec = 1, 1_000_000 * (k + 1)
         node._on_joint_state(msg)
     assert node.loop.states_written == 20 and not node.loop.watchdog.faulted
+    held = node.loop.command.copy()
     time.sleep(3 * TIMEOUT)           # no JointState for longer than state_timeout
     node._on_watch_timer()
     assert node.loop.watchdog.faulted and node.loop.states_written == 21
     assert node.loop.state[state_layout.FIELD_INDEX['fault'], 0] == safety.FAULT_STATE_TIMEOUT
-    assert np.all(node.loop.command == 0.0)
+    # Within fault_hold_time: the last healthy command, not zero.
+    assert np.any(held != 0.0)
+    np.testing.assert_array_equal(node.loop.command, held)
 
 
 def test_the_watchdog_clock_is_steady_or_simulation_time(ros_context):

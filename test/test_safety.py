@@ -17,7 +17,8 @@ from aitsm_control.core import make_controller
 DT = 0.001
 OK_VALUES = {'state_timeout': 0.01, 'effort_rate_limit': [0.0, 0.0],
              'position_limits_lower': [-math.inf, -math.inf],
-             'position_limits_upper': [math.inf, math.inf]}
+             'position_limits_upper': [math.inf, math.inf], 'fault_hold_time': 0.2,
+             'resume_max_fault': 1.0, 'resume_max_error': 0.05}
 
 
 # ------------------------------------------------------------------ watchdog
@@ -234,6 +235,10 @@ def test_safety_values_accept_the_defaults_and_limits():
     ({'state_timeout': math.nan}, 'out of range'),
     ({'state_timeout': 'fast'}, 'expected a number'),
     ({'state_timeout': True}, 'expected a number'),
+    ({'fault_hold_time': -0.1}, "'fault_hold_time' = -0.1 is out of range"),
+    ({'fault_hold_time': 1e300}, "'fault_hold_time' = 1e+300 is out of range"),
+    ({'resume_max_fault': math.nan}, "'resume_max_fault' = nan is out of range"),
+    ({'resume_max_error': 4.0}, "'resume_max_error' = 4.0 is out of range"),
     ({'effort_rate_limit': [1.0]}, "'effort_rate_limit' = [1.0] has 1 values, expected 2"),
     ({'effort_rate_limit': [-1.0, 0.0]}, 'each value must be >= 0'),
     ({'effort_rate_limit': [math.inf, 0.0]}, 'finite and >= 0'),

@@ -358,16 +358,35 @@ def test_deadlines_are_absolute_and_do_not_drift():
     np.testing.assert_allclose(starts, DT * np.arange(1, 9), atol=1e-9)
 
 
+def _drain_s():
+    """A late call first takes what is waiting: DRAIN_EVENTS polls of 10 us each."""
+    from aitsm_control.ros import spinning
+
+    return 10e-6 * spinning.DRAIN_EVENTS
+
+
 def test_a_late_call_does_not_move_the_next_deadline():
-    # call 2 takes 1.4 ms: call 3 (due at 3 ms) starts late at 3.4 ms, call 4 at 4 ms
+    # call 2 takes 1.4 ms: call 3 (due at 3 ms) starts late at 3.4 ms (after taking what
+    # is waiting), call 4 at 4 ms
     starts = _run_deadlines([0.1e-3, 1.4e-3, 0.1e-3])
-    np.testing.assert_allclose(starts[:5], [1e-3, 2e-3, 3.4e-3, 4e-3, 5e-3], atol=1e-9)
+    np.testing.assert_allclose(starts[:5], [1e-3, 2e-3, 3.4e-3 + _drain_s(), 4e-3, 5e-3],
+                               atol=1e-9)
 
 
 def test_deadlines_more_than_a_period_old_are_skipped_not_bunched():
     # call 2 takes 3.5 ms (ends at 5.5 ms): 3 and 4 ms are skipped, 5 ms runs at once
     starts = _run_deadlines([0.1e-3, 3.5e-3, 0.1e-3])
-    np.testing.assert_allclose(starts[:4], [1e-3, 2e-3, 5.5e-3, 6e-3], atol=1e-9)
+    np.testing.assert_allclose(starts[:4], [1e-3, 2e-3, 5.5e-3 + _drain_s(), 6e-3], atol=1e-9)
+
+
+def test_a_late_call_takes_the_waiting_events_first_and_an_on_time_one_does_not():
+    from aitsm_control.ros import spinning
+
+    timeouts = []
+    _run_deadlines([0.1e-3, 1.4e-3, 0.1e-3], n=4, timeouts=timeouts)
+    # Calls 1, 2 and 4 come after a wait; call 3 right after call 2: the polls before it
+    # are the drain, the only zero-timeout calls of the run.
+    assert timeouts.count(0.0) == spinning.DRAIN_EVENTS
 
 
 def test_the_last_part_before_a_deadline_polls_instead_of_sleeping():

@@ -56,10 +56,14 @@ import numpy as np
 
 from aitsm_control.control import safety, state_layout, timing
 from aitsm_control.control.joint_state_check import JointStateRejected, JointStateSelector
+from aitsm_control.control.loop_modes import LoopModes, Mode, Restart
 from aitsm_control.control.throttle import Throttle
 from aitsm_control.core.laws import DIAGNOSTIC_NAMES, LAW_OK
 
-__all__ = ['WARN_PERIOD_S', 'ControlLoop']
+__all__ = ['TDE_TORQUES', 'WARN_PERIOD_S', 'ControlLoop']
+
+#: Values of ``tde_torque``: which torque the TDE history holds for the last step.
+TDE_TORQUES = ('applied', 'commanded')
 
 #: At most one log line of a kind per this many seconds.
 WARN_PERIOD_S = 2.0
@@ -142,11 +146,25 @@ class ControlLoop:
         ``on_drop(reason)`` after every dropped JointState, at once (the node checks then
         whether a second publisher is on the topic, instead of waiting for its next
         periodic check).
+    tde_torque : {'commanded', 'applied'}, optional
+        The torque TDE (14) takes for the last step: ``commanded`` (default), what the loop
+        sent after its limits; ``applied``, the ``effort`` the next JointState reports (the
+        torque the drive applied over that sample, by the driver contract), where it
+        reports a finite one for every joint. So a command the drive did not apply (its
+        command timeout, its own clamp, a lost message) cannot wind the estimate up.
 
-    The law's own health check (``law.status``) is always on: a faulted step commands
-    zero (``FAULT_LAW``, counted in ``law_faults``, logged) and the law is reset at the
-    next tick at that tick's sample, seeded with the last healthy command, the reference
-    going on: a bumpless resume.
+    The loop's modes (:mod:`~aitsm_control.control.loop_modes`): *waiting* for the first
+    sample, *starting* the law from the effort the drive reports, *running*, *fault* and
+    *restarting*. During a fault (a timeout, implausible or suspended input, a faulted step
+    of the law) it sends the last healthy command for ``fault_hold_time``, then zero. When
+    the fault ends it restarts the law from the last healthy command; the setpoint in force
+    is kept if the fault lasted at most ``resume_max_fault`` and the arm is within
+    ``resume_max_error`` of it (a *resume*), else the arm is held where it is (a *re-hold*,
+    the reference time from 0).
+
+    The law's own health check (``law.status``) is always on: a faulted step is a fault
+    of one tick (``FAULT_LAW``, counted in ``law_faults``, logged), and the next tick
+    resumes.
 
     Attributes
     ----------
@@ -167,6 +185,11 @@ class ControlLoop:
         sample plausibility; reference points replaced by a held one; ticks on which the
         rate limit or a position limit changed the effort; driver samples the law did not
         step with; state rows written.
+    resumes, reholds : int
+        Restarts after a fault that kept the setpoint in force, and that held the arm where
+        it was.
+    modes : aitsm_control.control.loop_modes.LoopModes
+        The mode and the fault in force.
     last_compute : float [s]
         Time the law's last step took.
     last_drop_reason : str or None
@@ -179,7 +202,7 @@ class ControlLoop:
     def __init__(self, law, reference, safety_values, *, stamp_time=False, logger=None,
                  state_out=None, command_out=None, sample_checks=(), plausibility=None,
                  reference_plausibility=None, stamp_tolerance=None, holding_max=None,
-                 on_drop=None):
+                 on_drop=None, tde_torque='commanded'):
         self.law = law
         self.dt = law.dt
         n = self.n_joints = law.n_joints
@@ -194,6 +217,11 @@ class ControlLoop:
             () if plausibility is None else (plausibility,))
         self.holding_max = None if holding_max is None else np.asarray(holding_max, float)
         self._on_drop = on_drop
+        if tde_torque not in TDE_TORQUES:
+            raise ValueError(f'tde_torque {tde_torque!r}: must be one of '
+                             f'{", ".join(TDE_TORQUES)}')
+        self.tde_torque = tde_torque
+        self._tde_applied = tde_torque == 'applied'
         self.state = _buffer(state_out, (len(state_layout.FIELDS), n), 'state_out')
         self.command = _buffer(command_out, (n,), 'command_out')
         self._diag_rows = self.state[_DIAG_SLICE]
@@ -219,16 +247,13 @@ class ControlLoop:
         self._stamp_ns = 0
         self._names = self._velocity = self._effort = ()
 
-        self._running = False
+        self.modes = LoopModes()
         self._t0_ns = 0
-        self._reset_requested = False
-        self._restart_keeping_reference = False   # after a fault: restart on the same source
         self._staged_gains = self._staged_reference = self._staged_safety = None
         self._last_good = np.zeros(n)       # the command of the last healthy tick
-        self._law_reset_due = False         # the law faulted: reset it at the next tick
         self._implausible = False           # the sample plausibility was faulted last tick
         self._suspended = None              # why suspend() stopped the input, if it did
-        self._seed_last_good = False        # the next start seeds with self._last_good
+        self._fresh = True                  # the law has not stepped since its last reset
         self._ref_held = np.zeros((3, n))   # the last plausible reference point
 
         self.samples_received = 0
@@ -246,6 +271,8 @@ class ControlLoop:
         self.rate_limited_ticks = 0
         self.position_limited_ticks = 0
         self.states_written = 0
+        self.resumes = 0
+        self.reholds = 0
         self.last_compute = 0.0
         # Samples the law did not step with, from the stamps (the hold policy, see
         # _count_missed_samples).
@@ -278,7 +305,12 @@ class ControlLoop:
     @property
     def running(self):
         """bool: the law has started (a valid sample arrived and a tick used it)."""
-        return self._running
+        return self.modes.started
+
+    @property
+    def mode(self):
+        """aitsm_control.control.loop_modes.Mode: the mode in force."""
+        return self.modes.mode
 
     @property
     def suspended(self):
@@ -368,11 +400,12 @@ class ControlLoop:
         Returns
         -------
         bool
-            False (and nothing happens) while the law has not started.
+            False (and nothing happens) while the law has not started. During a fault the
+            reset is the restart that ends it.
         """
-        if not self._running:
+        if not self.modes.started:
             return False
-        self._reset_requested = True
+        self.modes.go('reset')
         return True
 
     def watchdog_clock_changed(self, now):
@@ -440,6 +473,8 @@ class ControlLoop:
         self._stamp_ns = stamp_ns
         self._names, self._velocity, self._effort = names, velocity, effort
         self.samples_received += 1
+        if self.modes.mode == Mode.WAITING:
+            self.modes.go('sample')
         return True
 
     def suspend(self, reason):
@@ -490,49 +525,53 @@ class ControlLoop:
             (n,) [N m], finite and within ``+-effort_limit``, ``state`` the
             ``(len(FIELDS), n)`` state row (both the loop's buffers, overwritten by the next
             tick: copy to keep) and ``fault`` the tick's fault code
-            (``safety.FAULT_NONE``, ``FAULT_STATE_TIMEOUT``: zero effort while
-            joint_states is missing, ``FAULT_NONFINITE``: zero effort this tick).
+            (``safety.FAULT_NONE``; ``FAULT_STATE_TIMEOUT``, ``FAULT_IMPLAUSIBLE``,
+            ``FAULT_LAW``: the last healthy command for ``fault_hold_time``, then zero;
+            ``FAULT_NONFINITE``: zero effort this tick).
         """
-        running = self._running
-        late = self._record_period(period) if running and period > 0.0 else False
+        modes = self.modes
+        started = modes.started
+        late = self._record_period(period) if started and period > 0.0 else False
         self.apply_staged()
         if self._q is None:
             return None
-        if self.samples_received == self._samples_used and running:
+        new_sample = self.samples_received != self._samples_used
+        if started and not new_sample:
             self.stale_ticks += 1     # no new sample: step with the last one again
         self._samples_used = self.samples_received
         if self.stamp_time:
             now_ns = self._stamp_ns
-        if running and self._watch(watch_now, late):
-            return self._fault_tick(now_ns, period)
-        if running and self._watch_plausibility():
-            return self._fault_tick(now_ns, period, safety.FAULT_IMPLAUSIBLE)
+        if started:
+            fault = self._input_fault(watch_now, late)
+            if fault != safety.FAULT_NONE:
+                modes.fault(fault, watch_now)
+                return self._fault_tick(now_ns, period, fault, watch_now)
+            if modes.mode == Mode.FAULT:
+                modes.end_fault(watch_now)
         q = self._q
-        if not running or self._reset_requested or self._restart_keeping_reference:
-            self._start(q, now_ns, keep_reference=self._restart_keeping_reference)
-        elif self._law_reset_due:
-            # After a law fault: bumpless, at this sample, the reference going on.
-            self._law_reset_due = False
-            self.law.reset(q, self._last_good)
-        elif self._activate_due:
+        mode = modes.mode
+        if mode == Mode.STARTING:
+            self._start(q, now_ns, self._reported_seed())
+        elif mode == Mode.RESTARTING:
+            self._restart(q, now_ns)
+        if self._activate_due:
             self._activate_due = False
             st = self.state
             self._reference.activate(now_ns, q, st[_QD], st[_DQD], st[_DDQD])
-        elapsed = now_ns - self._t0_ns
-        if self.stamp_time:
-            t = ((elapsed + self._dt_ns // 2) // self._dt_ns) * self.dt
-        else:
-            t = elapsed * 1e-9
+        t = self._reference_time(now_ns)
         qd, dqd, ddqd = self._reference.sample(t, now_ns)
         ref_fault = safety.FAULT_NONE
         if self.reference_plausibility is not None:
             qd, dqd, ddqd, ref_fault = self._check_reference(qd, dqd, ddqd, t)
         self._count_missed_samples(self._stamp_ns)
+        if self._tde_applied and new_sample and not self._fresh:
+            self._record_reported_effort()
         c0 = time.perf_counter()
         tau = self.law.step(q, qd, dqd, ddqd)
         compute = self.last_compute = time.perf_counter() - c0
+        self._fresh = False
         if self.law.status != LAW_OK:
-            return self._law_fault(now_ns, period)
+            return self._law_fault(now_ns, period, watch_now)
         fault = self._limit(tau, q)
         if fault == safety.FAULT_NONE:
             self._last_good[:] = self.command
@@ -565,34 +604,93 @@ class ControlLoop:
         (command, state, fault) or None
             As :meth:`tick` while the watchdog has tripped (zero effort), else None.
         """
-        if not self._running or not self._watch(watch_now, False):
+        if not self.modes.started or not self._watch(watch_now, False):
             return None
-        return self._fault_tick(self._stamp_ns if self.stamp_time else now_ns, 0.0)
+        self.modes.fault(safety.FAULT_STATE_TIMEOUT, watch_now)
+        return self._fault_tick(self._stamp_ns if self.stamp_time else now_ns, 0.0,
+                                safety.FAULT_STATE_TIMEOUT, watch_now)
 
-    def _start(self, q, now_ns, keep_reference):
-        """Reset the law at q; the reference time restarts at 0 (at ``now_ns``).
+    def _reference_time(self, now_ns):
+        """Reference time ``t`` [s] at ``now_ns``: since the law (re)started."""
+        elapsed = now_ns - self._t0_ns
+        if self.stamp_time:
+            return ((elapsed + self._dt_ns // 2) // self._dt_ns) * self.dt
+        return elapsed * 1e-9
 
-        Also the restart after a fault, with ``keep_reference``: an override then stays in
+    def _reported_seed(self):
+        """The torque a (re)start takes over from: the JointState's ``effort``, or if it
+        has none, the last command (0 before the first); zero if it cannot be a holding
+        torque (:func:`~aitsm_control.control.safety.seed_effort`)."""
+        tau0 = self.selector.effort(self._names, self._effort)
+        if tau0 is None:
+            return self.command.copy()
+        tau0, reason = safety.seed_effort(tau0, self.law.gains.effort_limit, self.holding_max)
+        if reason is not None:
+            self._log.warning(f'start of the law: {reason}')
+        return tau0
+
+    def _record_reported_effort(self):
+        """``tde_torque: applied``: TDE takes the effort this sample reports as the torque
+        of the last step, where it is there and finite for every joint."""
+        effort = self.selector.effort(self._names, self._effort)
+        if effort is not None and np.all(np.isfinite(effort)):
+            self.law.record_applied(effort)
+
+    def _restart(self, q, now_ns):
+        """The restart of mode ``restarting``: a reset, or the end of a fault.
+
+        After a fault the law restarts from the last healthy command (what the drive
+        applied while the loop was healthy: the zeros of a long fault would start TDE from
+        nothing against gravity). The setpoint in force goes on (a *resume*) if the fault
+        lasted at most ``resume_max_fault`` and every joint is within ``resume_max_error``
+        of it; else the arm is held where it is (a *re-hold*: the built-in reference, or an
+        override kept after faults, activated at q, the reference time from 0).
+        """
+        modes = self.modes
+        if modes.restart == Restart.RESET:
+            self._start(q, now_ns, self._reported_seed())
+            return
+        s = self.safety
+        duration = modes.last_fault_duration
+        near = duration is not None and duration <= s.resume_max_fault
+        if near:
+            qd = self._reference.sample(self._reference_time(now_ns), now_ns)[0]
+            error = float(np.max(np.abs(qd - q)))
+            near = error <= s.resume_max_error
+        seed = self._last_good.copy()
+        if not near:
+            self.reholds += 1
+            self._start(q, now_ns, seed, keep_reference=True)
+            if self._warn_recover.ready():
+                self._log.warning(
+                    f'fault over after {duration * 1e3:.0f} ms: the arm is held where it is '
+                    '(too long or too far from the setpoint to resume it), the law '
+                    'restarted from the last healthy command')
+            return
+        self.resumes += 1
+        self.law.reset(q, seed)
+        self._fresh = True
+        limit = self.law.gains.effort_limit
+        np.clip(seed, -limit, limit, out=self.command)   # where the rate limit starts
+        modes.go('started')
+        if self._warn_recover.ready():
+            self._log.warning(
+                f'fault over after {duration * 1e3:.0f} ms: the setpoint in force resumed '
+                f'(|qd - q| <= {error:.3g} rad), the law restarted from the last healthy '
+                'command')
+
+    def _start(self, q, now_ns, tau0, keep_reference=False):
+        """Reset the law at q from the torque ``tau0``; the reference time restarts at 0
+        (at ``now_ns``).
+
+        Also the re-hold after a fault, with ``keep_reference``: an override then stays in
         force if its ``keep_after_fault`` says so.
 
-        The TDE torque history starts at the torque being applied, so that the law takes
-        over without a bump (a holding torque against gravity is not dropped to 0): the
-        JointState's ``effort``, or if it has none, the last command (0 before the first).
+        The TDE torque history starts at ``tau0``, the torque being applied, so that the law
+        takes over without a bump (a holding torque against gravity is not dropped to 0).
         """
-        tau0 = self.selector.effort(self._names, self._effort)
-        if self._seed_last_good:
-            # After an implausibility fault the drive applied our zeros: seed with the
-            # torque of the last healthy tick instead, so the restart is bumpless.
-            tau0 = self._last_good.copy()
-        elif tau0 is None:
-            tau0 = self.command
-        else:
-            tau0, reason = safety.seed_effort(tau0, self.law.gains.effort_limit,
-                                              self.holding_max)
-            if reason is not None:
-                self._log.warning(f'start of the law: {reason}')
         self.law.reset(q, tau0)
-        self._law_reset_due = self._seed_last_good = False
+        self._fresh = True
         self._last_good[:] = np.clip(tau0, -self.law.gains.effort_limit,
                                      self.law.gains.effort_limit)
         if self.reference_plausibility is not None:
@@ -608,12 +706,7 @@ class ControlLoop:
         self._reference = self._builtin if self._override is None else self._override
         self._reference.activate(now_ns, q, q, self._zeros, self._zeros)
         self._activate_due = False
-        self._reset_requested = self._restart_keeping_reference = False
-        self._running = True
-
-    def _restart_after_fault(self):
-        """Restart the law at the next tick, keeping the reference (see :meth:`_start`)."""
-        self._restart_keeping_reference = True
+        self.modes.go('started')
 
     def _limit(self, tau, q):
         """After the law: rate limit, position limits, the final check; TDE is told.
@@ -654,9 +747,17 @@ class ControlLoop:
             self.law.record_applied(out)  # TDE must see the torque actually applied
         return fault
 
+    def _input_fault(self, watch_now, late):
+        """The fault code of the input at this tick: a timeout, implausible or suspended
+        samples, or ``FAULT_NONE``."""
+        if self._watch(watch_now, late):
+            return safety.FAULT_STATE_TIMEOUT
+        if self._watch_plausibility():
+            return safety.FAULT_IMPLAUSIBLE
+        return safety.FAULT_NONE
+
     def _watch(self, watch_now, late):
-        """The joint_states watchdog, once per tick: whether it has tripped (the tick then
-        commands zero). A recovery restarts the law at this tick."""
+        """The joint_states watchdog, once per tick: whether it has tripped (a fault)."""
         wd = self.watchdog
         event = wd.check(watch_now, late=late)
         if event == safety.TRIPPED:
@@ -669,21 +770,16 @@ class ControlLoop:
                 self.plausibility.forget()
             if self._warn_fault.ready():
                 self._log.error(
-                    wd.trip_text('JointState', 'state_timeout') + ': commanding zero effort '
-                    f'every tick until joint_states is back (timeout {wd.trips} since start)')
-        elif event == safety.RECOVERED:
-            self._restart_after_fault()
-            if self._warn_recover.ready():
-                self._log.warning(
-                    f'joint_states back after {wd.last_fault_duration * 1e3:.0f} ms without: '
-                    'law restarted at the measured q (integral, adaptive state and TDE '
-                    'history fresh, reference time from 0)')
-            return False
+                    wd.trip_text('JointState', 'state_timeout') + ': the last healthy command '
+                    f'for {self.safety.fault_hold_time * 1e3:g} ms, then zero effort, until '
+                    f'joint_states is back (timeout {wd.trips} since start)')
+        elif event == safety.RECOVERED and self._warn_recover.ready():
+            self._log.warning(
+                f'joint_states back after {wd.last_fault_duration * 1e3:.0f} ms without')
         return wd.faulted
 
     def _watch_plausibility(self):
-        """Whether the sample plausibility is faulted (the tick then commands zero); its
-        recovery restarts the law at this tick, as a timeout's does."""
+        """Whether the sample plausibility is faulted or the input suspended (a fault)."""
         check = self.plausibility
         faulted = self._suspended is not None or (check is not None and check.faulted)
         if faulted and not self._implausible:
@@ -691,15 +787,11 @@ class ControlLoop:
             if self._warn_implausible.ready():
                 reason = self._suspended or check.fault_reason
                 self._log.error(
-                    f'implausible JointStates ({reason}): commanding zero effort '
-                    f'until plausible ones are back (fault {self.implausible_faults} since '
-                    'start)')
-        elif self._implausible and not faulted:
-            self._restart_after_fault()
-            self._seed_last_good = True
-            if self._warn_recover.ready():
-                self._log.warning('plausible JointStates back: law restarted at the '
-                                  'measured q, from the torque of the last healthy tick')
+                    f'implausible JointStates ({reason}): the last healthy command for '
+                    f'{self.safety.fault_hold_time * 1e3:g} ms, then zero effort, until '
+                    f'plausible ones are back (fault {self.implausible_faults} since start)')
+        elif self._implausible and not faulted and self._warn_recover.ready():
+            self._log.warning('plausible JointStates back')
         self._implausible = faulted
         return faulted
 
@@ -722,23 +814,32 @@ class ControlLoop:
         fault = safety.FAULT_REFERENCE if check.faulted else safety.FAULT_NONE
         return held[0], held[1], held[2], fault
 
-    def _law_fault(self, now_ns, period):
-        """The law's health check failed: zero this tick, a bumpless reset at the next."""
+    def _law_fault(self, now_ns, period, watch_now):
+        """The law's health check failed: a fault of this tick, a resume at the next."""
         self.law_faults += 1
-        self._law_reset_due = True
+        self.modes.fault(safety.FAULT_LAW, watch_now)
         if self._warn_law.ready():
             self._log.error(f'law fault ({self.law_faults} so far): {self.law.status_text()}: '
-                            'commanded zero, the law resumes at the next sample')
-        return self._fault_tick(now_ns, period, safety.FAULT_LAW)
+                            'the last healthy command sent, the law resumes at the next '
+                            'sample')
+        return self._fault_tick(now_ns, period, safety.FAULT_LAW, watch_now)
 
-    def _fault_tick(self, now_ns, period, fault=safety.FAULT_STATE_TIMEOUT):
-        """Zero effort and the fault state: joint_states has timed out or is implausible,
-        or the law faulted."""
-        self.command.fill(0.0)   # also where the rate limit starts after the fault
+    def _fault_tick(self, now_ns, period, fault, watch_now):
+        """The command and state of a fault tick: joint_states has timed out or is
+        implausible, or the law faulted.
+
+        The last healthy command for ``fault_hold_time`` from the start of the fault, then
+        zero effort: a drive holds its last command when none arrives, so explicit zeros
+        during a short gap would drop an arm against gravity sooner than silence.
+        """
+        if self.modes.fault_age(watch_now) < self.safety.fault_hold_time:
+            self.command[:] = self._last_good   # also where the rate limit starts after it
+        else:
+            self.command.fill(0.0)
         st = self.state
         st[_T] = (now_ns - self._t0_ns) * 1e-9
         st[_TAU_RAW] = 0.0
-        st[_TAU] = 0.0
+        st[_TAU] = self.command
         st[_PERIOD] = period
         st[_COMPUTE] = 0.0
         st[_LIMITED] = 0.0

@@ -54,6 +54,7 @@ __all__ = [
     'FAULT_STATE_TIMEOUT',
     'SAFETY_PARAMS',
     'DEFAULT_EFFORT_RATE_LIMIT',
+    'DEFAULT_FAULT_HOLD_TIME',
     'DIVERGED_POSITION',
     'DIVERGED_VELOCITY',
     'RECOVERED',
@@ -484,13 +485,34 @@ def limit_command(tau, previous, max_step, q, dq, lower, upper, limit, out, flag
 #: command that a bad sample or a late tick would make jump.
 DEFAULT_EFFORT_RATE_LIMIT = 10_000.0
 
+#: Default ``fault_hold_time`` [s].
+DEFAULT_FAULT_HOLD_TIME = 0.2
+
 #: The controller's safety parameters (live), in the package's parameter schema.
 SAFETY_PARAMS = (
     ParamSpec('state_timeout', SCALAR, 's',
-              'No valid joint_states for this long: zero effort every tick, fault '
-              'reported, law restarted on recovery (steady clock; simulation time with '
-              'use_sim_time). At most 10 s: a watchdog that waits longer is off.',
+              'No valid joint_states for this long: a fault (the last healthy command for '
+              'fault_hold_time, then zero effort), reported, the law restarted on recovery '
+              '(steady clock; simulation time with use_sim_time). At most 10 s: a watchdog '
+              'that waits longer is off.',
               default=0.01, upper=10.0, rule='>= 2/rate_hz'),
+    ParamSpec('fault_hold_time', SCALAR, 's',
+              'During a fault (joint_states missing or implausible, the law faulted) the '
+              'last healthy command is sent for this long, then zero effort: a drive holds '
+              'its last command anyway, and zeros against gravity drop the arm at once. '
+              '0 = zero effort at once.', default=DEFAULT_FAULT_HOLD_TIME, lower=0.0,
+              upper=1.0,
+              note='not in the paper: the longest gap of a loaded machine measured here '
+              '(docs/safety.md, "Faults and restarts"), with margin'),
+    ParamSpec('resume_max_fault', SCALAR, 's',
+              'A fault at most this long resumes the setpoint in force (hold target, '
+              'trajectory) if the arm is within resume_max_error of it; a longer one holds '
+              'where the arm is. The law always restarts from the last healthy command.',
+              default=1.0, lower=0.0, upper=60.0),
+    ParamSpec('resume_max_error', SCALAR, 'rad',
+              'Largest |qd - q| on any joint at which a fault of at most resume_max_fault '
+              'resumes the setpoint in force; farther, the arm is held where it is.',
+              default=0.05, lower=0.0, upper=math.pi),
     ParamSpec('effort_rate_limit', PER_JOINT, 'N m/s',
               'Largest change of the commanded effort per second, applied after the law; '
               '0 = off. Zero commands of a fault are not ramped.', lower=0.0,
@@ -519,6 +541,9 @@ class SafetyValues:
     effort_rate_limit: np.ndarray
     position_lower: np.ndarray
     position_upper: np.ndarray
+    fault_hold_time: float = DEFAULT_FAULT_HOLD_TIME
+    resume_max_fault: float = 1.0
+    resume_max_error: float = 0.05
 
     def max_step(self, dt):
         """Per-tick effort step bound, ``inf`` where the rate limit is off."""
@@ -558,7 +583,9 @@ def check_safety_values(values, n_joints, dt):
         raise ValueError(f"parameter 'position_limits_lower' = {lower.tolist()!r} is out of "
                          'range: must satisfy position_limits_lower < position_limits_upper '
                          f'per joint (position_limits_upper = {upper.tolist()!r}) [rad]')
-    return SafetyValues(timeout, rate, lower, upper)
+    return SafetyValues(timeout, rate, lower, upper,
+                        *(spec[name].parse(values[name]) for name in (
+                            'fault_hold_time', 'resume_max_fault', 'resume_max_error')))
 
 
 def divergence(q, dq, position_bound=DIVERGED_POSITION, velocity_bound=DIVERGED_VELOCITY):

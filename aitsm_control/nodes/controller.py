@@ -33,6 +33,9 @@ whole and swapped in at the start of the next tick.
 """
 
 import array
+import copy
+import gc
+import logging
 import sys
 import time
 
@@ -42,7 +45,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
@@ -71,6 +74,8 @@ CONFLICT_CLEAR_CHECKS = 5
 STATE_ACK_TIMEOUT_S = 3.5
 #: How long shutdown waits for the zero command to be acknowledged [s].
 ZERO_ACK_TIMEOUT_S = 0.5
+#: Ticks the start-up rehearses on a spare loop before the first real one (see _warm_up).
+WARM_UP_TICKS = 300
 
 __all__ = ['ControllerNode', 'main']
 
@@ -163,14 +168,20 @@ class ControllerNode(Node):
         self._dropped_at_check = 0   # drops by the other checks, at the last publisher check
         self._own_drops = 0          # drops by _check_publishers itself
         self._quiet_checks = 0       # publisher checks in a row with no other drop
-        self.loop = ControlLoop(
-            params.law, builtin, params.safety_values, stamp_time=self._stamp_time,
-            logger=self.get_logger(), state_out=state_view, command_out=cmd_view,
-            sample_checks=(self._check_publishers,),
-            plausibility=PlausibilityChecker(params.plausibility_limits, names),
-            reference_plausibility=PlausibilityChecker(params.plausibility_limits, names,
-                                                       jumps=False),
-            stamp_tolerance=inputs['stamp_tolerance'], on_drop=self._on_sample_dropped)
+
+        def make_loop(law, reference, **wiring):
+            return ControlLoop(
+                law, reference, params.safety_values, stamp_time=self._stamp_time,
+                plausibility=PlausibilityChecker(params.plausibility_limits, names),
+                reference_plausibility=PlausibilityChecker(params.plausibility_limits, names,
+                                                           jumps=False),
+                stamp_tolerance=inputs['stamp_tolerance'], tde_torque=inputs['tde_torque'],
+                **wiring)
+
+        self.loop = make_loop(params.law, builtin, logger=self.get_logger(),
+                              state_out=state_view, command_out=cmd_view,
+                              sample_checks=(self._check_publishers,),
+                              on_drop=self._on_sample_dropped)
         self.trajectory = TrajectoryInput(self.loop, self.get_logger(), params.velocity_limit)
         self._error_row = state_view[state_layout.FIELD_INDEX['e']]
         params.attach(self.loop, self.trajectory)
@@ -209,9 +220,74 @@ class ControllerNode(Node):
             self._timer.cancel()  # main() calls _on_timer at deadlines (timer: loop)
         cmd_topic = self.resolve_topic_name('joint_commands' if params.command_format
                                             == 'joint_state' else '~/commands')
+        #: What the start-up warm-up measured (``_warm_up``), also on diagnostics.
+        self.warm_up = self._warm_up(make_loop(copy.deepcopy(params.law), HoldSource(n),
+                                               logger=logging.getLogger('warm-up')))
         self.get_logger().info(
             f'{params.kind} law on joints {list(names)} at {params.rate_hz:g} Hz; waiting '
             f'for {self.resolve_topic_name("joint_states")}, commands on {cmd_topic}')
+
+    def _warm_up(self, spare):
+        """Run the tick's whole code path before the first real sample is taken.
+
+        The first ticks of a cold process are slow (measured: the first tick 2-14 ms, the
+        first publish of a message type about 1 ms, a full garbage collection of the
+        start-up's objects 5-20 ms): late enough, right after the first command, for the
+        state watchdog to trip. So the node rehearses :data:`WARM_UP_TICKS` ticks on a
+        spare loop (a copy of the law, the same checks) with a JointState that goes
+        through serialization as a real one does, publishes one message of each type on a
+        hidden topic, and collects and freezes the garbage collector's start-up objects
+        (``gc.freeze``: later collections do not walk them). Subscriptions are served only
+        once the node spins, after this.
+
+        Returns
+        -------
+        dict
+            ``first_tick_us``, ``median_tick_us``, ``publish_us``, ``gc_ms``, ``total_ms``.
+        """
+        t_start = time.perf_counter()
+        names = list(self.loop.joint_names)
+        n = len(names)
+        msg = JointState(name=names, position=[0.0] * n, velocity=[0.0] * n,
+                         effort=[0.0] * n)
+        dt_ns = round(self.loop.dt * 1e9)
+        ticks = []
+        for k in range(WARM_UP_TICKS):
+            c0 = time.perf_counter()
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod((k + 1) * dt_ns,
+                                                                    1_000_000_000)
+            data = serialize_message(msg)
+            if spare.selector.check_serialized(data) is None:
+                m = deserialize_message(data, JointState)
+                stamp = m.header.stamp
+                spare.receive(m.name, m.position, m.velocity, m.effort,
+                              stamp.sec * 1_000_000_000 + stamp.nanosec, k * self.loop.dt,
+                              clock_ns=(k + 1) * dt_ns)
+            spare.tick((k + 1) * dt_ns, k * self.loop.dt, self.loop.dt if k else 0.0)
+            spare.timing.record_work(spare.last_compute, time.perf_counter() - c0)
+            ticks.append(time.perf_counter() - c0)
+        # One publish of each message type, on hidden topics nobody subscribes to.
+        c0 = time.perf_counter()
+        for msg_type, message in ((type(self._cmd_msg), self._cmd_msg),
+                                  (Float64MultiArray, self._state_msg)):
+            pub = self.create_publisher(msg_type, f'~/_warm_up/{msg_type.__name__.lower()}',
+                                        1)
+            pub.publish(message)
+            self.destroy_publisher(pub)
+        publish_us = (time.perf_counter() - c0) * 1e6
+        c0 = time.perf_counter()
+        gc.collect()
+        gc.freeze()
+        gc_ms = (time.perf_counter() - c0) * 1e3
+        result = {'first_tick_us': ticks[0] * 1e6,
+                  'median_tick_us': float(np.median(ticks)) * 1e6,
+                  'publish_us': publish_us, 'gc_ms': gc_ms,
+                  'total_ms': (time.perf_counter() - t_start) * 1e3}
+        self.get_logger().info(
+            'warm-up: {} ticks rehearsed (first {first_tick_us:.0f} us, median '
+            '{median_tick_us:.0f} us), first publish {publish_us:.0f} us, gc {gc_ms:.1f} ms, '
+            '{total_ms:.0f} ms in all'.format(WARM_UP_TICKS, **result))
+        return result
 
     def loop_tick(self):
         """``(callback, period, spin)`` for :func:`spinning.spin` when ``timer: loop``

@@ -107,19 +107,20 @@ def safety_status(loop, now, node_name, hardware_id, extra=None):
     """
     wd = loop.watchdog
     age = wd.age(now)
+    output = ('holding the last healthy command'
+              if loop.modes.fault_age(now) < loop.safety.fault_hold_time
+              else 'commanding zero effort')
     if wd.faulted:
         level, text = DiagnosticStatus.ERROR, (
-            f'joint_states timeout: no valid JointState for {age * 1e3:.0f} ms, '
-            'commanding zero effort')
+            f'joint_states timeout: no valid JointState for {age * 1e3:.0f} ms, {output}')
         if loop.last_drop_reason is not None and loop.dropped > loop.dropped_at_trip:
             text += f' (JointStates arrive but are dropped: {loop.last_drop_reason})'
     elif loop.plausibility is not None and loop.plausibility.faulted:
         level, text = DiagnosticStatus.ERROR, (
-            'implausible joint_states: commanding zero effort '
-            f'({loop.plausibility.fault_reason})')
+            f'implausible joint_states: {output} ({loop.plausibility.fault_reason})')
     elif loop.suspended is not None:
         level, text = DiagnosticStatus.ERROR, (
-            f'joint_states suspended: {loop.suspended}: commanding zero effort')
+            f'joint_states suspended: {loop.suspended}: {output}')
     elif wd.state == 'waiting':
         level, text = DiagnosticStatus.OK, 'waiting for the first valid JointState'
     elif (loop.dropped or wd.trips or loop.nonfinite_torques or loop.position_limited_ticks
@@ -128,6 +129,7 @@ def safety_status(loop, now, node_name, hardware_id, extra=None):
     else:
         level, text = DiagnosticStatus.OK, 'running'
     values = {
+        'mode': loop.mode.name.lower(),
         'state': wd.state,
         'state_timeout_ms': f'{wd.timeout * 1e3:g}',
         'joint_states_age_ms': 'none' if age is None else f'{age * 1e3:.1f}',
@@ -143,6 +145,9 @@ def safety_status(loop, now, node_name, hardware_id, extra=None):
         'rate_limited_ticks': loop.rate_limited_ticks,
         'position_limited_ticks': loop.position_limited_ticks,
         'law_faults': loop.law_faults,
+        'resumes': loop.resumes,
+        'reholds': loop.reholds,
+        'tde_torque': loop.tde_torque,
         'implausible_faults': loop.implausible_faults,
         'implausible_references': loop.implausible_references,
         'dropped_stamp_ahead': loop.dropped_stamp_ahead,

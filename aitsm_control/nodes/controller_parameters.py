@@ -19,6 +19,7 @@ import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 
 from aitsm_control.control import safety
+from aitsm_control.control.control_loop import TDE_TORQUES
 from aitsm_control.control.plausibility import PLAUSIBILITY_PARAMS, limits_from
 from aitsm_control.control.reference_sources import SinusoidSource
 from aitsm_control.core import SPECS, make_controller, make_gains
@@ -75,6 +76,15 @@ INPUT_PARAMS = (
               'JointState dropped until one publisher is left or 0.5 s pass without a '
               'conflicting sample. true: reported only (the plausibility rules still '
               'fault on two interleaved streams).', default=False, read_only=True),
+    ParamSpec('tde_torque', STRING, '-', 'The torque TDE (14) takes for the last step: '
+              "applied = the effort the next JointState reports (the drive's applied torque, "
+              'by the driver contract), where it is reported and finite; commanded = the '
+              'command sent. applied keeps a command the drive did not apply (its timeout, '
+              'its clamp, a lost message) from winding the estimate up.',
+              default='applied', read_only=True, choices=TDE_TORQUES,
+              note='not in the paper, whose TDE uses the control input of the last sample; '
+              'the two are equal where the drive applies every command (docs/law.md, '
+              '"TDE and the applied torque")'),
 )
 
 

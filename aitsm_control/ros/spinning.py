@@ -56,6 +56,9 @@ EXECUTORS = ('events', 'single')
 DEFAULT_EXECUTOR = EXECUTORS[0]
 #: Longest wait in one ``spin_once`` [s]: bounds how long a stop request waits.
 SPIN_TIMEOUT_S = 0.1
+#: Ready events taken before a late tick (:func:`spin_with_deadlines`): a JointState, the
+#: parameter and trajectory callbacks that may be queued beside it.
+DRAIN_EVENTS = 3
 
 __all__ = ['DEFAULT_EXECUTOR', 'EXECUTORS', 'BackgroundNode', 'StopRequest', 'executor_param',
            'make_executor', 'set_timer_slack', 'set_timer_slack_from_env', 'spin',
@@ -236,18 +239,31 @@ def spin_with_deadlines(executor, context, stop, callback, period, spin=0.0,
     A deadline that has passed runs at once; deadlines more than a period in the past are
     skipped rather than run back to back. The period the callback measures itself stays honest:
     this only decides when it is called.
+
+    Before a callback that no ``spin_once`` preceded since the last one (a late deadline,
+    run at once), up to :data:`DRAIN_EVENTS` ready events are taken first: a sample that
+    arrived while the loop was late must reach the tick before its watchdog judges the
+    driver silent.
     """
     next_t = clock() + period
+    spun = True   # whether the executor was spun since the last callback
     while context.ok() and not (stop is not None and stop.requested):
         remaining = next_t - clock()
         if remaining > spin:
             if not spin_once(executor, context, stop, min(remaining - spin, SPIN_TIMEOUT_S)):
                 return
+            spun = True
             continue
         if remaining > 0.0:
             if not spin_once(executor, context, stop, 0.0):
                 return
+            spun = True
             continue
+        if not spun:
+            for _ in range(DRAIN_EVENTS):
+                if not spin_once(executor, context, stop, 0.0):
+                    return
+        spun = False
         callback()
         next_t += period
         behind = clock() - next_t
