@@ -287,6 +287,7 @@ class ControlLoop:
         self._warn_limit = Throttle(WARN_PERIOD_S)
         self._warn_fault = Throttle(WARN_PERIOD_S)
         self._warn_recover = Throttle(WARN_PERIOD_S)
+        self._warn_restart = Throttle(WARN_PERIOD_S)
         self._warn_late = Throttle(WARN_PERIOD_S)
         self._warn_law = Throttle(WARN_PERIOD_S)
         self._warn_implausible = Throttle(WARN_PERIOD_S)
@@ -661,7 +662,7 @@ class ControlLoop:
         if not near:
             self.reholds += 1
             self._start(q, now_ns, seed, keep_reference=True)
-            if self._warn_recover.ready():
+            if self._warn_restart.ready():
                 self._log.warning(
                     f'fault over after {duration * 1e3:.0f} ms: the arm is held where it is '
                     '(too long or too far from the setpoint to resume it), the law '
@@ -673,7 +674,7 @@ class ControlLoop:
         limit = self.law.gains.effort_limit
         np.clip(seed, -limit, limit, out=self.command)   # where the rate limit starts
         modes.go('started')
-        if self._warn_recover.ready():
+        if self._warn_restart.ready():
             self._log.warning(
                 f'fault over after {duration * 1e3:.0f} ms: the setpoint in force resumed '
                 f'(|qd - q| <= {error:.3g} rad), the law restarted from the last healthy '

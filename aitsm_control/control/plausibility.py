@@ -139,7 +139,8 @@ PLAUSIBILITY_PARAMS = (
               'the jump a sample may make.', default=DEFAULT_ENCODER_STEP_RAD, lower=0.0,
               upper=0.1, read_only=True, note="the paper's 0.045 deg encoder"),
     ParamSpec('implausible_limit', INTEGER, '-', 'Plausibility: this many implausible samples '
-              'in a row are a fault (zero effort until plausible samples are back).',
+              'in a row are a fault (the last healthy command for fault_hold_time, then '
+              'zero effort, until plausible samples are back).',
               default=DEFAULT_IMPLAUSIBLE_LIMIT, lower=1.0, upper=1000.0, read_only=True),
 )
 
