@@ -16,21 +16,22 @@ command arrives; from then on the controller alone holds it. What the bench meas
 a :class:`aitsm_control.ros.spinning.BackgroundNode` listening to ``joint_states`` and
 ``joint_commands`` in this process:
 
-- the release: the time of the simulator's log line ``first command received`` (its
-  clock, the one that stamps its samples), when the first command reached it and it stopped
-  holding the arm; the time of the first command is the release less the controller's
-  start [s];
-- ``q_start``: the position in the last ``joint_states`` stamped before the release (every
-  sample before it is checked to be the same). This listener may have been matched to the
-  simulator only after the release (``--order together``: the first command can come within
-  some 40 ms of the simulator's first sample; at real-time priority the nodes' start-up
-  starves the listener's discovery): ``q_start`` is then the held position measured once at
-  the beginning, by the simulator alone (every start holds the same arm at the same place;
-  a start with held samples of its own is compared with it);
-- the largest ``|q - q_start|`` per joint [deg] over the ``joint_states`` stamped from the
-  release to ``--window`` seconds after it (default 6). The simulator's clock is the time
-  base, so this process falling behind the two 1 kHz streams on a loaded machine does not
-  shift the window; the encoder resolution is 0.045 deg;
+- the release: the time of the simulator's log line ``first command received`` (system
+  clock), when the first command reached it and it stopped holding the arm; the time of
+  the first command is the release less the controller's start [s];
+- ``q_start``: the position in the last ``joint_states`` that arrived here before the
+  release (published before it, so held; the spread of all such samples is kept). This
+  listener may have been matched to the simulator only after the release (``--order
+  together``: the first command can come within some 40 ms of the simulator's first
+  sample): ``q_start`` is then the held position measured once at the beginning, by the
+  simulator alone (every start holds the same arm at the same place; a start with held
+  samples of its own is compared with it);
+- the largest ``|q - q_start|`` per joint [deg] over the ``joint_states`` from that last
+  held sample (or the first one received) to ``--window`` seconds (default 6) of the
+  plant's time after it. The samples are stamped with the plant's clock (a grid of 1 ms
+  ticks, which falls behind the system clock when the simulator skips ticks), so the
+  window is 6 s of the arm's own motion, and this process falling behind the two 1 kHz
+  streams on a loaded machine does not shift it; the encoder resolution is 0.045 deg;
 - zero commands: commands received here in the window whose effort is exactly zero for
   every joint (what the controller sends while its ``joint_states`` watchdog has tripped:
   the arm, held against gravity, gets no torque), and samples whose applied effort (the
@@ -173,6 +174,17 @@ class Listener(BackgroundNode):
         with self.lock:
             last = self.js[-1][1] if self.js else None
         return None if last is None else _stamp_ns(deserialize_message(last, JointState))
+
+    def window_start(self, released):
+        """Stamp [ns] the window starts at, once a ``joint_states`` has arrived at or after
+        ``released`` [ns, system clock], else None: the stamp of the last sample that arrived
+        before it (held for certain), or of the first sample if none did."""
+        with self.lock:
+            if not self.js or self.js[-1][0] < released:
+                return None
+            held = [d for t, d in self.js if t < released]
+            data = held[-1] if held else self.js[0][1]
+        return _stamp_ns(deserialize_message(data, JointState))
 
     def stop_recording(self):
         """Keep nothing more (e.g. the zero command the controller sends when it stops)."""
@@ -371,7 +383,9 @@ def one_start(law, order, load, priority, window, log_dir, joints, q_held):
         result['foreign_rt'] = {**result['foreign_rt'], **foreign_rt(own())}
         result['first_command_s'] = round((first[0] - ctl_wall) * 1e-9, 3)
         result['release_s'] = round((released - ctl_wall) * 1e-9, 3)
-        end_ns = released + int(window * 1e9)
+        start_ns = wait_for_processes(procs, lambda: listener.window_start(released),
+                                      WINDOW_MARGIN_S, 'a joint_states after the release')
+        end_ns = start_ns + int(window * 1e9)
         wait_for_processes(procs, lambda: (listener.newest_state_stamp() or 0) >= end_ns,
                            window + WINDOW_MARGIN_S, f'{window:g} s of joint_states')
         js, cmds = listener.stop_recording()
@@ -413,24 +427,22 @@ def one_start(law, order, load, priority, window, log_dir, joints, q_held):
 def analyse(js, cmds, released, end_ns, joints, q_held):
     """The numbers of one start from the raw messages (see the module docstring).
 
-    ``released``: when the simulator logged the first command [ns, its clock, which stamps
-    its samples]; the samples stamped before it are the held arm. ``q_held``: the held
-    position of :func:`held_position`, ``q_start`` if this start received no held sample.
+    ``released``: when the simulator logged the first command [ns, system clock]; the
+    samples that arrived here before it are the held arm. ``end_ns``: the stamp the window
+    ends at (the stamps are the plant's clock, which falls behind the system clock when the
+    simulator skips ticks). ``q_held``: the held position of :func:`held_position`,
+    ``q_start`` if this start received no held sample.
     """
     before, during = [], []
-    first_state_ns = None
     zero_applied = 0
-    for _, data in js:
+    for arrival, data in js:
         msg = deserialize_message(data, JointState)
         q, eff = _ordered(msg, joints)
         if q is None:
             continue
-        stamp = _stamp_ns(msg)
-        if first_state_ns is None:
-            first_state_ns = stamp
-        if stamp < released:
+        if arrival < released:
             before.append(q)
-        elif stamp <= end_ns:
+        elif _stamp_ns(msg) <= end_ns:
             during.append(q)
             zero_applied += bool(eff is not None and np.all(eff == 0.0))
     if not during:
@@ -441,9 +453,7 @@ def analyse(js, cmds, released, end_ns, joints, q_held):
     spread = np.degrees(np.ptp(np.array(before), axis=0)).round(4).tolist() if before else None
     zero = n_cmds = 0
     first_eff = None
-    for arrival, data in cmds:
-        if arrival > end_ns:
-            continue
+    for _, data in cmds:   # every command until the window's end
         _, eff = _ordered(deserialize_message(data, JointState), joints)
         if first_eff is None and eff is not None:
             first_eff = eff
@@ -456,7 +466,7 @@ def analyse(js, cmds, released, end_ns, joints, q_held):
             'q_start_vs_probe_deg': round(float(vs_probe), 4), 'held_samples': len(before),
             'samples': len(during), 'commands': n_cmds, 'zero_commands': zero,
             'zero_applied': zero_applied,
-            'first_state_after_release_ms': round((first_state_ns - released) * 1e-6, 1),
+            'first_state_after_release_ms': round((js[0][0] - released) * 1e-6, 1),
             'first_command_arrival_after_release_ms': round((cmds[0][0] - released) * 1e-6, 1),
             'first_command_effort': None if first_eff is None else first_eff.tolist()}
 
@@ -635,7 +645,7 @@ def main(argv=None):
     print(table(conditions))
     print(f"\nload average {header['loadavg_end']} at the end; {header['duration_s']:.0f} s; "
           f'target: both joints within {TARGET_IDLE_DEG:g} deg idle, {TARGET_LOAD_DEG:g} deg '
-          'under load')
+          "under load; first cmd: its arrival at the simulator after the controller's start")
     failed = [r for c in conditions for r in c['starts'] if not r['ok']]
     for r in failed:
         print(f"\nfailed start in {r['log_dir']}: {r['error']}")
