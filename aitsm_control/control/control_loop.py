@@ -53,6 +53,7 @@ import logging
 import time
 
 import numpy as np
+from numba import njit
 
 from aitsm_control.control import safety, state_layout, timing
 from aitsm_control.control.joint_state_check import JointStateRejected, JointStateSelector
@@ -78,10 +79,39 @@ _FAULT, _FAULTS, _DROPPED, _LIMITED, _TICK = (
 DIAG_ROWS = ('e', 'de', 's', 'theta', 'k_hat', 'rho3_hat', 'w_hat', 'tau_raw')
 STATE_DIAG_ROWS = np.array([_I[name] for name in DIAG_ROWS], dtype=np.intp)
 LAW_DIAG_ROWS = np.array([DIAGNOSTIC_NAMES.index(name) for name in DIAG_ROWS], dtype=np.intp)
-# The state rows are adjacent in the layout: one slice, filled by np.take in place.
-_DIAG_SLICE = slice(int(STATE_DIAG_ROWS[0]), int(STATE_DIAG_ROWS[-1]) + 1)
-if not np.array_equal(STATE_DIAG_ROWS, np.arange(_DIAG_SLICE.start, _DIAG_SLICE.stop)):
-    raise ImportError(f'state rows {DIAG_ROWS} are not adjacent in state_layout.FIELDS')
+
+
+#: The rows :func:`_write_row` writes, in the order of its arguments.
+_ROW_INDEX = np.array([_I[k] for k in ('qd', 'dqd', 'ddqd', 'q', 'tau', 'limited', 't',
+                                       'stamp', 'period', 'compute', 'late_ticks', 'fault',
+                                       'faults', 'dropped', 'tick')], dtype=np.intp)
+
+
+@njit(cache=True)
+def _write_row(st, rows, qd, dqd, ddqd, q, diag, diag_from, diag_to, tau, limited, t, stamp,
+               period, compute, late, fault, faults, dropped, tick):
+    """The state row of a tick in one compiled call (some twenty numpy row assignments
+    cost about half of a tick's bookkeeping): per-joint rows ``rows[0:6]`` from the arrays,
+    the law's diagnostics ``diag[diag_from]`` into ``st[diag_to]``, the scalars into
+    ``rows[6:]`` on every joint."""
+    for j in range(st.shape[1]):
+        st[rows[0], j] = qd[j]
+        st[rows[1], j] = dqd[j]
+        st[rows[2], j] = ddqd[j]
+        st[rows[3], j] = q[j]
+        st[rows[4], j] = tau[j]
+        st[rows[5], j] = limited[j]
+        for i in range(diag_from.shape[0]):
+            st[diag_to[i], j] = diag[diag_from[i], j]
+        st[rows[6], j] = t
+        st[rows[7], j] = stamp
+        st[rows[8], j] = period
+        st[rows[9], j] = compute
+        st[rows[10], j] = late
+        st[rows[11], j] = fault
+        st[rows[12], j] = faults
+        st[rows[13], j] = dropped
+        st[rows[14], j] = tick
 
 
 def _buffer(given, shape, name):
@@ -224,7 +254,6 @@ class ControlLoop:
         self._tde_applied = tde_torque == 'applied'
         self.state = _buffer(state_out, (len(state_layout.FIELDS), n), 'state_out')
         self.command = _buffer(command_out, (n,), 'command_out')
-        self._diag_rows = self.state[_DIAG_SLICE]
         self._limited = np.zeros(n)
         self._zeros = np.zeros(n)
 
@@ -301,6 +330,9 @@ class ControlLoop:
         safety.limit_command(zeros, zeros, np.full(n, np.inf), zeros, zeros,
                              np.full(n, -np.inf), np.full(n, np.inf), np.ones(n),
                              np.empty(n), np.empty(n))
+        _write_row(self.state, _ROW_INDEX, zeros, zeros, zeros, zeros, law.diagnostic_array(),
+                   LAW_DIAG_ROWS, STATE_DIAG_ROWS, zeros, zeros, 0.0, 0.0, 0.0, 0.0, 0, 0, 0,
+                   0, 0)
 
     # ------------------------------------------------------------------ state
     @property
@@ -578,23 +610,13 @@ class ControlLoop:
             self._last_good[:] = self.command
             fault = ref_fault
 
-        st = self.state
         sec, nanosec = divmod(self._stamp_ns, 1_000_000_000)
-        st[_T] = t
-        st[_STAMP] = sec + nanosec * 1e-9
-        st[_QD] = qd
-        st[_DQD] = dqd
-        st[_DDQD] = ddqd
-        st[_Q] = q
-        np.take(self.law.diagnostic_array(), LAW_DIAG_ROWS, axis=0, out=self._diag_rows,
-                mode='clip')
-        st[_TAU] = self.command
-        st[_PERIOD] = period
-        st[_COMPUTE] = compute
-        st[_LATE] = self.timing.late_ticks
-        st[_LIMITED] = self._limited
-        self._fill_safety_rows(fault)
-        return self.command, st, fault
+        _write_row(self.state, _ROW_INDEX, qd, dqd, ddqd, q, self.law.diagnostic_array(),
+                   LAW_DIAG_ROWS, STATE_DIAG_ROWS, self.command, self._limited, t,
+                   sec + nanosec * 1e-9, period, compute, self.timing.late_ticks, fault,
+                   self.watchdog.trips, self.dropped, self.states_written)
+        self.states_written += 1
+        return self.command, self.state, fault
 
     def watch(self, now_ns, watch_now):
         """The watchdog alone, between ticks: with ``trigger: state`` no tick comes while
@@ -633,8 +655,8 @@ class ControlLoop:
     def _record_reported_effort(self):
         """``tde_torque: applied``: TDE takes the effort this sample reports as the torque
         of the last step, where it is there and finite for every joint."""
-        effort = self.selector.effort(self._names, self._effort)
-        if effort is not None and np.all(np.isfinite(effort)):
+        effort = self.selector.effort(self._names, self._effort)   # None if not finite
+        if effort is not None:
             self.law.record_applied(effort)
 
     def _restart(self, q, now_ns):
@@ -734,7 +756,9 @@ class ControlLoop:
             if self._warn_nonfinite.ready():
                 self._log.error(f'non-finite torque {tau.tolist()!r} '
                                 f'({self.nonfinite_torques} so far): commanding zero')
+        changed = not finite
         if limited.any():
+            changed = True
             self.rate_limited_ticks += bool(np.any(limited % 2.0 == 1.0))
             if np.any(limited >= 2.0):
                 self.position_limited_ticks += 1
@@ -744,8 +768,9 @@ class ControlLoop:
                         f'{s.position_lower.tolist()!r} .. {s.position_upper.tolist()!r}: '
                         f'effort pushing further set to 0 ({self.position_limited_ticks} '
                         'ticks so far)')
-        if not np.array_equal(out, tau):
-            self.law.record_applied(out)  # TDE must see the torque actually applied
+        if changed:
+            # A stage changed the law's (clipped) output: TDE must see the torque applied.
+            self.law.record_applied(out)
         return fault
 
     def _input_fault(self, watch_now, late):

@@ -32,6 +32,7 @@ import math
 import struct
 
 import numpy as np
+from numba import njit
 
 
 def default_max_names(n_joints):
@@ -76,6 +77,22 @@ def joint_state_name_count(data):
 
 class JointStateRejected(ValueError):
     """A JointState that must not reach the law; the message says why."""
+
+
+@njit(cache=True)
+def _gather(values, index, out):
+    """``out[i] = values[index[i]]``; returns whether every gathered value is finite.
+
+    One compiled call instead of numpy's fancy indexing and ``all(isfinite)``, which cost
+    some microseconds each on two values (the check runs for every JointState).
+    """
+    finite = True
+    for i in range(index.shape[0]):
+        v = values[index[i]]
+        out[i] = v
+        if not math.isfinite(v):
+            finite = False
+    return finite
 
 
 class JointStateSelector:
@@ -151,8 +168,8 @@ class JointStateSelector:
                 raise JointStateRejected(f'{label} has {len(arr)} entries for {n_names} names '
                                          '(must be empty or one per name)')
         index = self._index(names)
-        q = np.asarray(position, dtype=float)[index]
-        if not np.all(np.isfinite(q)):
+        q = np.empty(index.shape[0])
+        if not _gather(np.asarray(position, dtype=np.float64), index, q):
             bad = [f'{n}={v!r}' for n, v in zip(self.joint_names, q.tolist(), strict=True)
                    if not math.isfinite(v)]
             raise JointStateRejected(f'non-finite position {", ".join(bad)}')
@@ -198,8 +215,9 @@ class JointStateSelector:
         """
         if len(effort) == 0:
             return None
-        tau = np.asarray(effort, dtype=float)[self._index(names)]
-        return tau if np.all(np.isfinite(tau)) else None
+        index = self._index(names)
+        tau = np.empty(index.shape[0])
+        return tau if _gather(np.asarray(effort, dtype=np.float64), index, tau) else None
 
     def check(self, names, position, velocity=(), effort=()):
         """Like :meth:`select`, but returns ``(q, None)`` or ``(None, reason)``."""

@@ -477,7 +477,7 @@ class PlausibilityChecker:
         broke = _check(q, max(t - self._seen_t, 0.0), self._seen_q, self._has_seen,
                        lim.position_min, lim.position_max, lim.max_velocity, lim.encoder_step,
                        _NONE, _NONE, lim.max_acceleration, codes) == _JUMP
-        if np.any(codes == _OUTSIDE):
+        if _OUTSIDE in codes.tolist():   # tolist: cheaper than numpy on a few joints
             return False
         self._seen_q[:] = q
         self._seen_t = t

@@ -283,6 +283,19 @@ def integral_limit(gains):
 _DERIVED_ROWS = {'integral_limit': integral_limit}
 
 
+@njit(cache=True)
+def _store_clipped(out, tau, limit):
+    """``out = clip(tau, -limit, limit)`` if every ``tau`` is finite (returns whether it
+    was; ``out`` is left alone if not). One compiled call: it runs every tick with
+    ``tde_torque: applied``."""
+    for j in range(tau.shape[0]):
+        if not np.isfinite(tau[j]):
+            return False
+    for j in range(tau.shape[0]):
+        out[j] = min(max(tau[j], -limit[j]), limit[j])
+    return True
+
+
 class _TdeLaw:
     """History, filters, TDE (14), the output clip and the guards shared by both laws.
 
@@ -448,10 +461,9 @@ class _TdeLaw:
             Finite.
         """
         tau = self._vector(tau, 'tau')
-        if not np.all(np.isfinite(tau)):
+        if not _store_clipped(self._tau_hist[(self._k - 1) % self.d], tau,
+                              self._gains.effort_limit):
             raise ValueError(f'record_applied needs finite values, got {tau.tolist()!r}')
-        limit = self._gains.effort_limit
-        self._tau_hist[(self._k - 1) % self.d] = np.clip(tau, -limit, limit)
 
     def bridge_gap(self, missed, q_next, tau_held=None):
         """Keep the history on the nominal sample grid across samples the law did not see.
