@@ -195,6 +195,23 @@ def test_lockstep_equals_offline_to_the_last_bit(twin_runs):
 
 
 @pytest.mark.slow
+def test_lockstep_with_the_applied_torque_in_tde_equals_offline_to_the_last_bit(
+        tmp_path, twin_runs):
+    # The simulator applies every command one step later and reports it as its effort:
+    # TDE from the reported effort is TDE from the command, to the bit.
+    _, offline = twin_runs
+    controllers, simulator = _paths()
+    applied = tmp_path / 'aitsm_applied.yaml'
+    applied.write_text(controllers['aitsm'].read_text() + '    tde_torque: applied\n')
+    spec = RunSpec('aitsm', 'two', 2.0, payload_kg=0.5)
+    (run,) = run_matrix_nodes([spec], 'lockstep', simulator, {**controllers, 'aitsm': applied},
+                              tmp_path, 0.001, jobs=1, domains=domain_ids(1))
+    assert run.meta['lockstep']['missed_commands'] == 0
+    for key in SERIES:
+        assert np.array_equal(run.series[key], offline.series[key]), key
+
+
+@pytest.mark.slow
 def test_two_lockstep_runs_are_identical(twin_runs):
     (first, second), _ = twin_runs
     assert first.meta['domain_id'] != second.meta['domain_id']

@@ -80,11 +80,11 @@ INPUT_PARAMS = (
               "applied = the effort the next JointState reports (the drive's applied torque, "
               'by the driver contract), where it is reported and finite; commanded = the '
               'command sent. applied keeps a command the drive did not apply (its timeout, '
-              'its clamp, a lost message) from winding the estimate up.',
-              default='applied', read_only=True, choices=TDE_TORQUES,
-              note='not in the paper, whose TDE uses the control input of the last sample; '
-              'the two are equal where the drive applies every command (docs/law.md, '
-              '"TDE and the applied torque")'),
+              'its clamp, a lost message) from winding the estimate up, but in real time '
+              "the reported effort is not aligned with the law's steps.",
+              default='commanded', read_only=True, choices=TDE_TORQUES,
+              note='the paper: its TDE uses the control input; measured in real time, '
+              'applied tracked 1.1-15x worse (docs/law.md, "TDE and the applied torque")'),
 )
 
 
