@@ -25,7 +25,8 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 KEYS = ('rate_hz', 'jitter_p50_us', 'jitter_p99_us', 'jitter_p999_us', 'jitter_max_us',
         'late_fraction', 'compute_p50_us', 'compute_p99_us', 'tick_p99_us', 'latency_p50_us',
-        'latency_p99_us', 'cpu_controller_pct', 'cpu_simulator_pct', 'probe_lost')
+        'latency_p99_us', 'stale_fraction', 'window_samples_missed', 'sim_late_fraction',
+        'cpu_controller_pct', 'cpu_simulator_pct', 'probe_lost')
 
 
 def cpu_idle_fraction(seconds=3.0):

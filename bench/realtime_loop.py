@@ -4,7 +4,7 @@ Usage::
 
     python bench/realtime_loop.py [--duration 60] [--json] [--hog] [--kind aitsm]
         [--executor single|events] [--ctl-param NAME:=VALUE ...] [--sim-param ...]
-        [--env KEY=VALUE ...] [--save FILE.npz]
+        [--env KEY=VALUE ...] [--save FILE.npz] [--rt-priority N] [--probe-rt-priority N]
 
 Starts the ``simulator`` and the ``controller`` as two processes (shipped params files,
 a random ROS_DOMAIN_ID and namespace of their own), waits for the loop to run, then
@@ -26,8 +26,14 @@ measures for ``--duration`` seconds (default 60) and prints:
   ``/proc/<pid>/stat``; the load average before and after.
 
 ``--hog`` also runs a busy loop pinned to the second core (CPU 1) for the whole
-measurement. The probe uses raw subscriptions (bytes, decoded after the run) drained by
-a wait-set thread; publication sequence numbers tell whether it lost any (``probe_lost``).
+measurement. ``--rt-priority N`` runs both nodes (every thread: ``chrt -f N``) and this probe
+at SCHED_FIFO N; ``--probe-rt-priority N`` only the probe: the nodes start at SCHED_OTHER
+(``chrt -o 0``) and keep it unless a parameter of theirs changes it (e.g. ``--ctl-param
+thread_priority:=50``, for the thread that spins the node). The scheduling policy of each
+node's main thread and of one of its middleware threads is reported (``policy_controller``,
+``policy_controller_dds``, ...). The probe uses raw subscriptions (bytes, decoded after the
+run) drained by a wait-set thread; publication sequence numbers tell whether it lost any
+(``probe_lost``).
 
 With ``--json`` the last line is one JSON object with ``rate_hz``, ``jitter_p50_us``,
 ``jitter_p99_us``, ``jitter_p999_us``, ``jitter_max_us``, ``late_fraction``,
@@ -79,8 +85,8 @@ def _start(module, params_file, domain, namespace, log_path, extra, env_extra=()
     log = open(log_path, 'wb')  # noqa: SIM115 - closed by _stop
     cmd = [sys.executable, '-m', module, '--ros-args', '--params-file', str(params_file),
            '-r', f'__ns:={namespace}', *extra]
-    if rt:
-        cmd = ['chrt', '-f', str(rt), *cmd]
+    # Explicitly: a child inherits this process's policy, SCHED_FIFO with --probe-rt-priority.
+    cmd = ['chrt', '-f', str(rt), *cmd] if rt else ['chrt', '-o', '0', *cmd]
     return subprocess.Popen(cmd, cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT), log
 
 
@@ -181,6 +187,24 @@ def _lost(seqs):
     return int(np.clip(np.diff(seqs) - 1, 0, None).sum())
 
 
+def thread_policy(tid):
+    """The scheduling policy of thread ``tid`` in words: ``'SCHED_FIFO 50'``, ``'SCHED_OTHER'``."""
+    policy = os.sched_getscheduler(tid)
+    if policy in (os.SCHED_FIFO, os.SCHED_RR):
+        name = 'SCHED_FIFO' if policy == os.SCHED_FIFO else 'SCHED_RR'
+        return f'{name} {os.sched_getparam(tid).sched_priority}'
+    return 'SCHED_OTHER' if policy == os.SCHED_OTHER else f'policy {policy}'
+
+
+def _middleware_policy(pid):
+    """The scheduling policy of the first middleware thread (``dds.*``) of ``pid``."""
+    for tid in sorted(os.listdir(f'/proc/{pid}/task'), key=int):
+        with open(f'/proc/{pid}/task/{tid}/comm') as f:
+            if f.read().startswith('dds.'):
+                return thread_policy(int(tid))
+    return 'none'
+
+
 def _hog():
     code = ('import os\n'
             'try:\n    os.sched_setaffinity(0, {1})\nexcept OSError:\n    pass\n'
@@ -212,6 +236,12 @@ def analyse(window, cpu, wall, save=None):
         out['tick_p99_us'] = float(np.median(p99))
         out['tick_p99_worst_us'] = float(np.max(p99))
         out['diagnostics_messages'] = len(timing)
+        # Ticks that found no new JointState, driver samples the law never stepped with: a
+        # starved middleware thread shows here first.
+        for key in ('stale_ticks_total', 'samples_missed_total', 'ticks_total'):
+            out[f'window_{key[:-6]}'] = int(timing[-1][key]) - int(timing[0][key])
+        if out['window_ticks'] > 0:
+            out['stale_fraction'] = out['window_stale_ticks'] / out['window_ticks']
     late = rows[:, idx['late_ticks']]
     out['late_ticks_reported'] = int(late[-1] - late[0])
     out['wall_rate_hz'] = (len(states) + _lost([r[3] for r in states])) / wall
@@ -277,8 +307,9 @@ def run(args):
     if args.executor:
         ctl_extra += ['-p', f'executor:={args.executor}']
         sim_extra += ['-p', f'executor:={args.executor}']
-    if args.rt_priority:  # the probe too, or its readers lag behind the nodes it measures
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.rt_priority))
+    probe_rt = args.rt_priority if args.probe_rt_priority is None else args.probe_rt_priority
+    if probe_rt:  # the probe too, or its readers lag behind the nodes it measures
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(probe_rt))
     probe = Probe(domain, namespace, light=args.light)
     sim = _start('aitsm_control.nodes.simulator', CONFIG / 'simulator.yaml', domain, namespace,
                  logdir / 'simulator.log', sim_extra, args.env, args.rt_priority)
@@ -300,6 +331,9 @@ def run(args):
         load0 = loadavg()
         start = probe.counts()
         pids = {'simulator': sim[0].pid, 'controller': ctl[0].pid, 'probe': os.getpid()}
+        policies = {f'policy_{k}': thread_policy(pids[k]) for k in ('controller', 'simulator')}
+        policies.update({f'policy_{k}_dds': _middleware_policy(pids[k])
+                         for k in ('controller', 'simulator')})
         cpu0 = {k: cpu_seconds(p) for k, p in pids.items()}
         t0 = time.monotonic()
         time.sleep(args.duration)
@@ -312,6 +346,7 @@ def run(args):
         result.update(duration_s=wall, load_before=load0, load_after=load1, hog=bool(args.hog),
                       kind=args.kind, executor=args.executor or 'default',
                       light=bool(args.light), rt_priority=args.rt_priority,
+                      probe_rt_priority=probe_rt, **policies,
                       ctl_args=ctl_extra, sim_args=sim_extra, env=list(args.env))
     finally:
         if hog is not None:
@@ -340,6 +375,10 @@ def report(r):
     if 'tick_p50_us' in r:
         print(f'  whole tick           p50 {r["tick_p50_us"]:7.1f}  p99 {r["tick_p99_us"]:7.1f}'
               f'  worst 1 s p99 {r["tick_p99_worst_us"]:7.1f} us (the node\'s diagnostics)')
+    if 'window_stale_ticks' in r:
+        print(f'  stale ticks          {r["window_stale_ticks"]} of {r["window_ticks"]} (no new '
+              f'JointState), driver samples missed {r["window_samples_missed"]} (the '
+              "node's diagnostics)")
     if r['light']:
         print(f'  stamp -> state publish p50 {r["latency_to_state_publish_p50_us"]:7.1f}  p99 '
               f'{r["latency_to_state_publish_p99_us"]:7.1f} us (light probe: no command '
@@ -354,6 +393,10 @@ def report(r):
     print(f'  CPU % of one core    simulator {r["cpu_simulator_pct"]:.1f}, controller '
           f'{r["cpu_controller_pct"]:.1f}, probe {r["cpu_probe_pct"]:.1f}; '
           f'probe lost {r["probe_lost"]}')
+    probe = f'SCHED_FIFO {r["probe_rt_priority"]}' if r['probe_rt_priority'] else 'SCHED_OTHER'
+    print(f'  main threads         controller {r["policy_controller"]}, simulator '
+          f'{r["policy_simulator"]}, probe {probe}; middleware threads controller '
+          f'{r["policy_controller_dds"]}, simulator {r["policy_simulator_dds"]}')
 
 
 def main(argv=None):
@@ -369,6 +412,9 @@ def main(argv=None):
     parser.add_argument('--rt-priority', type=int, default=0, metavar='N',
                         help='run both nodes and this probe with SCHED_FIFO priority N (chrt -f '
                         'N), which keeps other users of the machine out; 0 = no')
+    parser.add_argument('--probe-rt-priority', type=int, default=None, metavar='N',
+                        help='SCHED_FIFO priority N for this probe only (default: '
+                        '--rt-priority), e.g. with --ctl-param thread_priority:=N')
     parser.add_argument('--kind', choices=('aitsm', 'itsm'), default='aitsm')
     parser.add_argument('--executor', choices=('single', 'events'), default=None,
                         help="both nodes' executor (default: the nodes' default)")
