@@ -30,6 +30,13 @@
     start_subscribers: 0
     # ... and until this topic has a subscription (a recorder's), '' = no wait [-], node
     start_topic: ''
+    # real-time settings of the thread that spins the node (docs/performance.md):
+    # SCHED_FIFO priority, 0 = leave the scheduler as it is [-], node
+    thread_priority: 0
+    # mlockall(MCL_CURRENT | MCL_FUTURE) before spinning [-], node
+    lock_memory: false
+    # cores to pin the spinning thread to, [] = leave them as they are [-], node
+    cpu_affinity: []
     # --- the arm ---
     # names of the two joints in JointState messages [-], assumed
     joint_names: ['joint1', 'joint2']

@@ -2,14 +2,15 @@
 
 Usage::
 
-    python scripts/update_readme.py                         # the parameter table
+    python scripts/update_readme.py                         # the parameter tables
     python scripts/update_readme.py --results results/results.json   # and the results
     python scripts/update_readme.py --tuned     # the table of config/*_tuned.yaml
 
 Each generated section sits between two marker comments: in ``README.md`` the controller's
-parameter table and the RMSE table (the paper's Table 1), in ``docs/results.md`` all of the
-paper's Tables 1-3 and the extra metrics per run. ``test/test_readme.py`` fails when a
-section no longer matches what this script would write.
+parameter table and the RMSE table (the paper's Table 1), in ``docs/controller.md`` the
+table of the loop parameters, in ``docs/results.md`` all of the paper's Tables 1-3 and the
+extra metrics per run. ``test/test_readme.py`` fails when a section no longer matches what
+this script would write.
 """
 
 import argparse
@@ -20,13 +21,17 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
+from aitsm_control.core.schema import markdown_table  # noqa: E402
+from aitsm_control.nodes.controller_parameters import TIMING_PARAMS  # noqa: E402
 from aitsm_control.ros.parameters import parameter_table_markdown  # noqa: E402
 from aitsm_control.trials.report import paper_tables_markdown  # noqa: E402
 
 README = REPO / 'README.md'
 RESULTS_DOC = REPO / 'docs' / 'results.md'
+CONTROLLER_DOC = REPO / 'docs' / 'controller.md'
 PARAMS_MARKERS = ('<!-- controller parameter table: aitsm -->',
                   '<!-- end of controller parameter table -->')
+LOOP_MARKERS = ('<!-- loop parameter table -->', '<!-- end of loop parameter table -->')
 RESULTS_MARKERS = ('<!-- results table: offline -->', '<!-- end of results table -->')
 RESULTS_DOC_MARKERS = ('<!-- results tables: offline -->', '<!-- end of results tables -->')
 TUNED_MARKERS = ('<!-- tuned gains table -->', '<!-- end of tuned gains table -->')
@@ -43,6 +48,11 @@ def section(text, markers):
 def replace_section(text, markers, body):
     start = text.index(markers[0]) + len(markers[0]) + 1
     return text[:start] + body + text[text.index(markers[1]):]
+
+
+def loop_section():
+    """docs/controller.md's table of the loop parameters (executor, timer, real-time)."""
+    return markdown_table(TIMING_PARAMS)
 
 
 def results_doc_section(results):
@@ -92,6 +102,8 @@ def main(argv=None):
     if args.tuned:
         text = replace_section(text, TUNED_MARKERS, tuned_section())
     README.write_text(text)
+    doc = CONTROLLER_DOC.read_text()
+    CONTROLLER_DOC.write_text(replace_section(doc, LOOP_MARKERS, loop_section()))
 
 
 if __name__ == '__main__':

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import ParameterType
 from rcl_interfaces.srv import (
     DescribeParameters,
@@ -38,7 +39,7 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from aitsm_control.control import state_layout
+from aitsm_control.control import realtime, state_layout
 from aitsm_control.core import SPECS, load_params_file
 from aitsm_control.ros import parameters as ros_params
 from aitsm_control.ros.qos import publisher_qos
@@ -223,6 +224,7 @@ class Probe(BackgroundNode):
         self.commands = []   # (receive time, JointState)
         self.states = []     # (receive time, Float64MultiArray)
         self.array_commands = []
+        self.diagnostics = []  # (receive time, DiagnosticArray)
         self.sent_stamps = set()
         self.arm_enabled = False
         self.arm_names = list(JOINTS)
@@ -239,6 +241,8 @@ class Probe(BackgroundNode):
                                       self._collect(self.states), keep_all)
         self.node.create_subscription(Float64MultiArray, 'controller/commands',
                                       self._collect(self.array_commands), keep_all)
+        self.node.create_subscription(DiagnosticArray, 'diagnostics',
+                                      self._collect(self.diagnostics), 10)
         self.node.create_timer(1.0 / arm_rate_hz, self._arm_tick)
         self._clients = {}
         self.start()
@@ -271,6 +275,12 @@ class Probe(BackgroundNode):
         msg.effort = [float(v) for v in effort]
         self.bad_pub.publish(msg)
         return (msg.header.stamp.sec, msg.header.stamp.nanosec)
+
+    def loop_timing(self):
+        """``(level, message, {key: value})`` of every ``loop timing`` status so far."""
+        return [(s.level, s.message, {kv.key: kv.value for kv in s.values})
+                for _, msg in self.snapshot('diagnostics') for s in msg.status
+                if s.name.endswith(': loop timing')]
 
     def snapshot(self, which):
         with self.lock:
@@ -715,6 +725,10 @@ def test_float64_multi_array_command_format(rig):
     (('-p', 'rate_hz:=300.0'), "parameter 'eta' = 0.002 is out of range: must be a positive "
      'whole multiple of the sample period'),
     (('-p', 'k1:=fast'), "parameter 'k1': Trying to set parameter 'k1' to 'fast'"),
+    (('-p', 'thread_priority:=100'), "parameter 'thread_priority' = 100 is out of range: must "
+     'be in [0, 99] [-]'),
+    (('-p', 'cpu_affinity:=[0, 4096]'), "parameter 'cpu_affinity' = [0, 4096] is out of "
+     'range: core(s) [4096] not among the cores this process may run on'),
 ])
 def test_invalid_startup_parameters_exit_with_the_rule(tmp_path, args, phrase):
     ctl = ControllerProcess(domain_ids(1)[0], tmp_path / 'controller.log', 'aitsm.yaml', args)
@@ -740,3 +754,68 @@ def test_a_params_file_that_matches_no_node_is_reported(tmp_path):
         assert ctl.stop() == 0
     assert 'no entry of the params file applies to node /t' in ctl.log()
     assert "running with the paper's defaults" in ctl.log()
+
+
+def _fifo_allowed(priority):
+    """Whether a thread of this process may take SCHED_FIFO ``priority`` (tried on a thread
+    of its own, which ends)."""
+    out = []
+    t = threading.Thread(target=lambda: out.append(realtime.configure_sched_fifo(priority)))
+    t.start()
+    t.join()
+    return out[0].status == realtime.APPLIED
+
+
+def _thread_settings(pid):
+    """``{tid: (name, policy, priority, cores)}`` of every thread of process ``pid``."""
+    out = {}
+    for entry in os.listdir(f'/proc/{pid}/task'):
+        tid = int(entry)
+        name = Path(f'/proc/{pid}/task/{entry}/comm').read_text().strip()
+        out[tid] = (name, os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority,
+                    os.sched_getaffinity(tid))
+    return out
+
+
+@pytest.mark.slow
+def test_realtime_settings_apply_to_the_spinning_thread(rig):
+    """thread_priority, lock_memory and cpu_affinity reach the main thread (the one that
+    spins and ticks), not the middleware's threads; diagnostics says what is in force. Where
+    this process may not use SCHED_FIFO, the node says so and runs on."""
+    cores = os.sched_getaffinity(0)   # what the controller inherits
+    core = max(cores)
+    privileged = _fifo_allowed(10)
+    r = rig.start(extra_args=('-p', 'thread_priority:=10', '-p', 'lock_memory:=true',
+                              '-p', f'cpu_affinity:=[{core}]'))
+    probe, pid = r.probe, r.ctl.proc.pid
+    assert wait_until(lambda: len(probe.snapshot('commands')) > 100, 10.0), r.ctl.log()
+    assert wait_until(lambda: any(int(v['ticks_total']) > 0 for _, _, v in probe.loop_timing()),
+                      10.0), r.ctl.log()
+    level, message, values = next(t for t in reversed(probe.loop_timing())
+                                  if int(t[2]['ticks_total']) > 0)
+    threads = _thread_settings(pid)
+    main = threads[pid]
+    middleware = [t for t in threads.values() if t[0].startswith('dds.')]
+    assert middleware, threads
+    for name, policy, _, their_cores in middleware:   # created with the node: as they were
+        assert policy == os.SCHED_OTHER, name
+        assert their_cores == cores, name
+    assert main[3] == {core}
+    assert values['cpu_affinity_applied'] == f'[{core}]'
+    locked_kib = int(next(line.split()[1] for line in
+                          Path(f'/proc/{pid}/status').read_text().splitlines()
+                          if line.startswith('VmLck:')))
+    log = r.ctl.log()
+    if privileged:
+        assert main[1:3] == (os.SCHED_FIFO, 10)
+        assert values['thread_priority_applied'] == 'SCHED_FIFO 10'
+        assert values['lock_memory_applied'].startswith('locked, ')
+        assert locked_kib > 0
+        assert 'real-time settings: thread_priority SCHED_FIFO 10, lock_memory locked, ' in log
+        assert 'refused' not in message
+    else:   # refused by the OS: a warning that names the fix, and the loop runs
+        assert main[1] == os.SCHED_OTHER
+        assert values['thread_priority_applied'].startswith('refused: ')
+        assert level == DiagnosticStatus.WARN
+        assert message.endswith('real-time settings refused by the OS: thread_priority')
+        assert 'thread_priority 10 refused' in log and 'limits.conf' in log

@@ -27,6 +27,12 @@ def test_parameter_table_matches_the_spec_table():
         parameter_table_markdown('aitsm'), 'run: python scripts/update_readme.py'
 
 
+def test_loop_parameter_table_matches_the_spec_table():
+    up = _updater()
+    assert up.section(up.CONTROLLER_DOC.read_text(), up.LOOP_MARKERS) == up.loop_section(), \
+        'run: python scripts/update_readme.py'
+
+
 def test_quick_start_commands_are_the_ones_ci_runs():
     readme = (REPO / 'README.md').read_text()
     ci = (REPO / '.ci' / 'run').read_text()

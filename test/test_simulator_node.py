@@ -446,6 +446,30 @@ def test_payload_set_live_through_the_parameter_service(domain, tmp_path):
 
 
 @pytest.mark.slow
+def test_realtime_settings_apply_to_the_spinning_thread(domain, tmp_path):
+    from aitsm_control.control import realtime
+
+    core = min(os.sched_getaffinity(0))
+    with Sim(domain, tmp_path, '-p', 'thread_priority:=10', '-p',
+             f'cpu_affinity:=[{core}]') as sim, Probe(domain) as probe:
+        probe.wait_started(sim)
+        assert probe.spin_until(lambda: 'real-time settings: ' in sim.output(), 10.0)
+        pid = sim.proc.pid
+        policy = realtime.thread_policy(pid)
+        cores = os.sched_getaffinity(pid)
+        n = len(probe.col.samples)
+        assert probe.spin_until(lambda: len(probe.col.samples) > n + 100, 10.0)  # it runs
+        assert sim.stop() == 0, sim.output()
+    out = sim.output()
+    assert cores == {core}
+    line = f'real-time settings: thread_priority {policy}, lock_memory unchanged: not ' \
+        f'locked, cpu_affinity [{core}]'
+    assert line in out, out
+    if policy != 'SCHED_FIFO 10':   # this process may not use SCHED_FIFO: said, not fatal
+        assert 'thread_priority 10 refused' in out and 'limits.conf' in out, out
+
+
+@pytest.mark.slow
 def test_unknown_key_of_a_params_file_is_warned_about(domain, tmp_path):
     typo = tmp_path / 'typo.yaml'
     typo.write_text('simulator:\n  ros__parameters:\n    link_mass: [1.0, 1.0]\n')

@@ -242,9 +242,18 @@ class DiagnosticsListener(BackgroundNode):
 
 #: Keys of the 'loop timing' status, as docs/performance.md lists them.
 TIMING_KEYS = ('rate_hz', 'nominal_rate_hz', 'window_ticks', 'jitter_p50_us', 'jitter_p99_us',
-               'jitter_max_us', 'late_ticks', 'late_ticks_total', 'missed_ticks_total',
-               'compute_p50_us', 'compute_p99_us', 'tick_p50_us', 'tick_p99_us',
-               'stale_ticks_total', 'samples_missed_total', 'ticks_total', 'executor')
+               'jitter_max_us', 'late_ticks', 'missed_ticks', 'late_ticks_total',
+               'missed_ticks_total', 'compute_p50_us', 'compute_p99_us', 'tick_p50_us',
+               'tick_p99_us', 'stale_ticks_total', 'samples_missed_total', 'ticks_total',
+               'executor', 'thread_priority_applied', 'lock_memory_applied',
+               'cpu_affinity_applied')
+
+
+def test_docs_list_every_loop_timing_key():
+    doc = (REPO / 'docs' / 'performance.md').read_text()
+    table = doc[doc.index('`controller: loop timing`, `hardware_id`'):]
+    for key in TIMING_KEYS:
+        assert f'`{key}`' in table, key
 
 
 @pytest.mark.slow
@@ -300,6 +309,10 @@ def test_diagnostics_at_1hz_with_either_executor_and_timer(tmp_path, executor, t
     ('aitsm_control.nodes.simulator', 'simulator.yaml', 'executor:=multi', 'events, single'),
     ('aitsm_control.nodes.controller', 'aitsm.yaml', 'timer:=fast', 'loop, ros'),
     ('aitsm_control.nodes.controller', 'aitsm.yaml', 'loop_spin_us:=1000.0', 'loop_spin_us'),
+    ('aitsm_control.nodes.simulator', 'simulator.yaml', 'thread_priority:=100',
+     'must be in [0, 99]'),
+    ('aitsm_control.nodes.simulator', 'simulator.yaml', 'cpu_affinity:=[4096]',
+     'core(s) [4096] not among the cores this process may run on'),
 ])
 def test_bad_loop_parameters_are_refused(tmp_path, module, params, arg, phrase):
     procs = RunProcesses('/tm_bad', domain_ids(1)[0], tmp_path)

@@ -41,7 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = [
-    'BOOL', 'INTEGER', 'KINDS', 'NAMES', 'PER_JOINT', 'SCALAR', 'STRING', 'STRINGS',
+    'BOOL', 'INTEGER', 'INTEGERS', 'KINDS', 'NAMES', 'PER_JOINT', 'SCALAR', 'STRING', 'STRINGS',
     'ParamSpec', 'by_name', 'format_value', 'markdown_table', 'parse_mapping',
     'unknown_keys_text',
 ]
@@ -54,9 +54,10 @@ INTEGER = 'integer'      # one int [integer]
 BOOL = 'bool'            # [bool]
 STRING = 'string'        # one string, one of ``choices`` if they are given [string]
 STRINGS = 'strings'      # a list of strings [string array]
-KINDS = (SCALAR, PER_JOINT, NAMES, INTEGER, BOOL, STRING, STRINGS)
+INTEGERS = 'integers'    # a list of ints, any length; one int means a list of one [integer array]
+KINDS = (SCALAR, PER_JOINT, NAMES, INTEGER, BOOL, STRING, STRINGS, INTEGERS)
 
-_NUMBER_KINDS = (SCALAR, PER_JOINT, INTEGER)
+_NUMBER_KINDS = (SCALAR, PER_JOINT, INTEGER, INTEGERS)
 
 
 def format_value(value):
@@ -178,6 +179,8 @@ class ParamSpec:
             return 'a number' if must == 'finite' else f'a number {must}'
         if self.kind == INTEGER:
             return f'an integer {must}'
+        if self.kind == INTEGERS:
+            return f'an integer or a list of integers, each {must}'
         if self.kind == PER_JOINT:
             count = f'{n_joints} numbers' if n_joints is not None else 'numbers, one per joint,'
             return f'a list of {count}, each {must}'
@@ -222,6 +225,8 @@ class ParamSpec:
         if self.kind == PER_JOINT:
             count = f'{n_joints} values' if n_joints is not None else 'values'
             text = f'{count} (one per joint), each {rng}'
+        elif self.kind == INTEGERS:
+            text = f'a list of integers, each {rng}'
         else:
             text = rng
         if self.rule:
@@ -232,7 +237,7 @@ class ParamSpec:
 
     def range_cell(self):
         """The docs table's "valid range": ``'> 0 per joint'``, ``'(0, 1)'``, ..."""
-        text = self.range_text() + (' per joint' if self.kind == PER_JOINT else '')
+        text = self.range_text() + {PER_JOINT: ' per joint', INTEGERS: ' each'}.get(self.kind, '')
         return text + (f'; {self.rule}' if self.rule else '')
 
     def default_cell(self):
@@ -257,6 +262,8 @@ class ParamSpec:
             return [float(d)] * n_joints
         if self.kind in (NAMES, STRINGS):
             return [str(v) for v in (d or ())]
+        if self.kind == INTEGERS:
+            return [int(v) for v in (d or ())]
         if self.kind == SCALAR:
             return float(d)
         if self.kind == INTEGER:
@@ -298,7 +305,7 @@ class ParamSpec:
 
         Returns
         -------
-        float, int, bool, str, tuple of str, or (n,) read-only float ndarray
+        float, int, bool, str, tuple of str, tuple of int, or (n,) read-only float ndarray
 
         Raises
         ------
@@ -326,6 +333,8 @@ class ParamSpec:
             return int(value)
         if kind == PER_JOINT:
             return self._parse_per_joint(value, n_joints)
+        if kind == INTEGERS:
+            return self._parse_integers(value)
         if kind == NAMES:
             return self._parse_names(value, n_joints)
         if kind == BOOL:
@@ -359,6 +368,21 @@ class ParamSpec:
             raise self._out_of_range(value, x, 'each value ')
         x.setflags(write=False)
         return x
+
+    def _parse_integers(self, value):
+        items = [value] if _is_number(value) else value
+        if isinstance(items, (str, bytes)) or not hasattr(items, '__iter__'):
+            raise ValueError(f'{self._head(value)}: expected {self.expected_text()} '
+                             f'[{self.unit}]')
+        items = list(items)
+        if not all(_is_number(v) and math.isfinite(float(v)) and float(v).is_integer()
+                   for v in items):
+            raise ValueError(f'{self._head(value)}: expected {self.expected_text()} '
+                             f'[{self.unit}]')
+        x = np.array([float(v) for v in items])
+        if not np.all(self.in_range(x)):
+            raise self._out_of_range(value, x, 'each value ')
+        return tuple(int(v) for v in items)
 
     def _parse_names(self, value, n_joints):
         if isinstance(value, str) or not hasattr(value, '__iter__'):

@@ -49,7 +49,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from aitsm_control.control import safety, state_layout
+from aitsm_control.control import realtime, safety, state_layout
 from aitsm_control.control.control_loop import WARN_PERIOD_S, ControlLoop
 from aitsm_control.control.joint_state_check import JointStateRejected, trajectory_point
 from aitsm_control.control.plausibility import PlausibilityChecker
@@ -456,6 +456,8 @@ def main(args=None):
     node = None
     try:
         node = ControllerNode(cli_args=sys.argv if args is None else args)
+        # thread_priority, lock_memory, cpu_affinity: on this thread, which spins and ticks
+        node.diagnostics.realtime = realtime.apply(node.params.realtime, node.get_logger())
         spinning.spin(node, node.executor_kind, stop, node.loop_tick())  # 'executor', 'timer'
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -29,7 +29,7 @@ def _status(level, name, message, hardware_id, values):
                             values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
 
 
-def timing_status(loop, node_name, hardware_id, executor):
+def timing_status(loop, node_name, hardware_id, executor, realtime=()):
     """Loop timing over the last second.
 
     Parameters
@@ -39,20 +39,26 @@ def timing_status(loop, node_name, hardware_id, executor):
         The status is named ``<node_name>: loop timing``.
     executor : str
         The ``executor`` parameter, reported.
+    realtime : sequence of aitsm_control.control.realtime.Outcome, optional
+        What ``main()`` applied of ``thread_priority``, ``lock_memory`` and ``cpu_affinity``:
+        reported as ``<name>_applied`` (the value in force, ``unchanged: ...`` or
+        ``refused: <reason>``).
 
     Returns
     -------
     diagnostic_msgs.msg.DiagnosticStatus
         WARN when, over the last :data:`~aitsm_control.control.timing.DEFAULT_WINDOW` ticks,
         more than 0.1 % were late, the rate was below 99 % of ``rate_hz``, or the tick's own
-        p99 exceeded half the period; else OK.
+        p99 exceeded half the period, or when the OS refused a real-time setting that was
+        asked for (the loop runs on without it); else OK.
     """
     st = loop.timing
     w = st.window_summary()
     nominal_hz = 1.0 / loop.dt
     problems = []
+    idle = []
     if w['ticks'] == 0:
-        text = 'no ticks yet' if not loop.running else 'no ticks in the window'
+        idle.append('no ticks yet' if not loop.running else 'no ticks in the window')
     else:
         if w['late_fraction'] > LATE_WARN_FRACTION:
             problems.append(f'{w["late_ticks"]} late ticks in the last {w["ticks"]}')
@@ -60,7 +66,10 @@ def timing_status(loop, node_name, hardware_id, executor):
             problems.append(f'rate {w["rate_hz"]:.1f} Hz < 99 % of {nominal_hz:g} Hz')
         if w['busy_p99_us'] > 0.5e6 * loop.dt:
             problems.append(f'tick p99 {w["busy_p99_us"]:.0f} us > half the period')
-        text = '; '.join(problems) if problems else 'on time'
+    refused = [o.name for o in realtime if o.refused]
+    if refused:
+        problems.append(f'real-time settings refused by the OS: {", ".join(refused)}')
+    text = '; '.join(idle + problems) or 'on time'
     values = {
         'rate_hz': f'{w["rate_hz"]:.2f}',
         'nominal_rate_hz': f'{nominal_hz:g}',
@@ -69,6 +78,7 @@ def timing_status(loop, node_name, hardware_id, executor):
         'jitter_p99_us': f'{w["jitter_p99_us"]:.1f}',
         'jitter_max_us': f'{w["jitter_max_us"]:.1f}',
         'late_ticks': w['late_ticks'],
+        'missed_ticks': w['missed_ticks'],
         'late_ticks_total': st.late_ticks,
         'missed_ticks_total': st.missed_ticks,
         'compute_p50_us': f'{w["compute_p50_us"]:.1f}',
@@ -80,6 +90,7 @@ def timing_status(loop, node_name, hardware_id, executor):
         'ticks_total': st.ticks,
         'executor': executor,
     }
+    values.update({f'{o.name}_applied': o.value() for o in realtime})
     level = DiagnosticStatus.WARN if problems else DiagnosticStatus.OK
     return _status(level, f'{node_name}: loop timing', text, hardware_id, values)
 
@@ -176,6 +187,8 @@ class ControllerDiagnostics:
         self._loop = loop
         self._watch_now = watch_now
         self._executor = executor
+        #: What main() applied of the real-time settings (``realtime.apply``), reported.
+        self.realtime = ()
         self._name = node.get_name()
         self._hardware_id = node.get_fully_qualified_name()
         self._warn = Throttle(WARN_PERIOD_S)
@@ -185,7 +198,8 @@ class ControllerDiagnostics:
 
     def timing(self):
         """Provider: :func:`timing_status` of the loop."""
-        return timing_status(self._loop, self._name, self._hardware_id, self._executor)
+        return timing_status(self._loop, self._name, self._hardware_id, self._executor,
+                             self.realtime)
 
     def safety(self):
         """Provider: :func:`safety_status` of the loop, now."""

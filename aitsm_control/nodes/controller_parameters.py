@@ -18,7 +18,7 @@ accepted or refused together.
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 
-from aitsm_control.control import safety
+from aitsm_control.control import realtime, safety
 from aitsm_control.control.plausibility import PLAUSIBILITY_PARAMS, limits_from
 from aitsm_control.control.reference_sources import SinusoidSource
 from aitsm_control.core import SPECS, make_controller, make_gains
@@ -48,7 +48,8 @@ DEFAULT_TIMER = 'loop'
 #: Default of ``loop_spin_us`` [us].
 DEFAULT_LOOP_SPIN_US = 0.0
 
-#: The loop-timing parameters (docs/performance.md), read-only.
+#: The loop-timing parameters (docs/performance.md), read-only; the last three are the
+#: real-time settings of the spinning thread (:mod:`aitsm_control.control.realtime`).
 TIMING_PARAMS = (
     spinning.executor_param(note='docs/performance.md'),
     ParamSpec('timer', STRING, '-', 'What calls the tick with trigger: timer: loop = main() '
@@ -60,7 +61,7 @@ TIMING_PARAMS = (
               'before each tick instead of sleeping (a tick on a CPU just woken from idle runs '
               'slower); 0 = sleep to the deadline.', lower=0.0, default=DEFAULT_LOOP_SPIN_US,
               read_only=True, rule='< 1e6 / rate_hz'),
-)
+) + realtime.REALTIME_PARAMS
 
 
 #: The checks of the controller's input besides plausibility (read-only).
@@ -107,6 +108,9 @@ class ControllerParameters:
         ``executor`` and ``timer`` (read by ``main()`` and the node).
     loop_spin : float [s]
         ``loop_spin_us`` in seconds.
+    realtime : aitsm_control.control.realtime.Settings
+        ``thread_priority``, ``lock_memory`` and ``cpu_affinity``, checked; ``main()``
+        applies them before spinning.
     law, sinusoid, safety_values
         Built from the start-up values: the law, the paper's sinusoid
         (:class:`~aitsm_control.core.SinusoidReference`) and the
@@ -175,7 +179,8 @@ class ControllerParameters:
                                                          [NODE_PARAM_BY_NAME[name]])[name])
 
     def _declare_timing(self, dt):
-        """``executor``, ``timer`` and ``loop_spin_us`` (:data:`TIMING_PARAMS`)."""
+        """``executor``, ``timer``, ``loop_spin_us`` and the real-time settings
+        (:data:`TIMING_PARAMS`)."""
         values = declare_parameters(self._node, TIMING_PARAMS)
         parsed = {spec.name: spec.parse(values[spec.name]) for spec in TIMING_PARAMS}
         self.executor_kind = parsed['executor']
@@ -185,6 +190,7 @@ class ControllerParameters:
             raise ValueError(f"parameter 'loop_spin_us' = {spin_us!r} is out of range: must "
                              f'be in [0, {dt * 1e6:g}) (the period) [us]')
         self.loop_spin = spin_us * 1e-6
+        self.realtime = realtime.parse_settings(values)
 
     # ------------------------------------------------------------------ values
     def current_values(self):

@@ -58,7 +58,7 @@ from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from aitsm_control.control import safety
+from aitsm_control.control import realtime, safety
 from aitsm_control.control.throttle import Throttle
 from aitsm_control.nodes.simulator_drive import (
     LATE_FACTOR,
@@ -143,6 +143,7 @@ class SimulatorNode(Node):
             raise SimulatorConfigError(str(exc)) from None
         params, settings = read_parameters(values)
         self.executor_kind = settings['executor']  # read by main()
+        self.realtime_settings = settings['realtime']  # applied by main()
         self._hold = settings['hold_until_first_command']
         self._names = list(params.joint_names)
         self._period = 1.0 / params.rate_hz
@@ -414,6 +415,8 @@ def main(args: list[str] | None = None) -> int:
     code = 0
     try:
         node = SimulatorNode()
+        # thread_priority, lock_memory, cpu_affinity: on this thread, which spins the node
+        realtime.apply(node.realtime_settings, node.get_logger())
         spinning.spin(node, node.executor_kind)  # parameter 'executor'
     except SimulatorConfigError as exc:
         rclpy.logging.get_logger(NODE_NAME).error(f'bad parameter: {exc}')

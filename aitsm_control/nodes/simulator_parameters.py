@@ -8,6 +8,7 @@ the values and ``docs/simulator.md`` holds :func:`parameter_table_markdown`. Onl
 ``payload_kg`` is live.
 """
 
+from aitsm_control.control.realtime import REALTIME_PARAMS, parse_settings
 from aitsm_control.core.schema import (
     BOOL,
     INTEGER,
@@ -61,9 +62,10 @@ SETTINGS = (
     ParamSpec('start_topic', STRING, '-', 'Also hold the first tick until this topic has a '
               'subscription (e.g. a recorder on controller/state); empty = no such condition.',
               default='', read_only=True),
-    # Loop timing (aitsm_control.ros.spinning, docs/performance.md).
+    # Loop timing (aitsm_control.ros.spinning, docs/performance.md), and the real-time
+    # settings of the spinning thread (aitsm_control.control.realtime).
     executor_param(),
-)
+) + REALTIME_PARAMS
 
 #: The simulator node's schema, in the order of ``config/simulator.yaml`` and the docs.
 SIMULATOR_PARAMS = tuple(ARM_PARAMS) + SETTINGS
@@ -84,7 +86,8 @@ def read_parameters(values):
     -------
     params : ArmParams
     settings : dict
-        The parsed settings (bool, str, float, int).
+        The parsed settings (bool, str, float, int; ``realtime``: the
+        :class:`~aitsm_control.control.realtime.Settings` of the last three).
 
     Raises
     ------
@@ -94,6 +97,7 @@ def read_parameters(values):
     try:
         params = ArmParams.from_mapping({k: values[k] for k in _ARM_KEYS if k in values})
         settings = {spec.name: spec.parse(values[spec.name]) for spec in SETTINGS}
+        settings['realtime'] = parse_settings(values)
     except ValueError as exc:
         raise SimulatorConfigError(str(exc)) from None
     return params, settings

@@ -26,7 +26,8 @@ __all__ = ['ARM_PARAMS', 'ArmParams', 'IGNORED_KEYS', 'N_JOINTS', 'load_simulato
 #: simulator node's settings, which live in the same params file.
 IGNORED_KEYS = frozenset({'use_sim_time', 'hold_until_first_command', 'command_topic',
                           'commands_array_topic', 'lockstep', 'lockstep_timeout_s',
-                          'lockstep_steps', 'start_subscribers', 'start_topic', 'executor'})
+                          'lockstep_steps', 'start_subscribers', 'start_topic', 'executor',
+                          'thread_priority', 'lock_memory', 'cpu_affinity'})
 
 #: Joints of the arm model (a 2-link arm, eqs. (1)-(3)).
 N_JOINTS = 2

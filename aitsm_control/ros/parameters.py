@@ -22,7 +22,7 @@ history buffers, its topics); every other gain and the reference parameters are 
 
 import math
 
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import (
     InvalidParameterTypeException,
     InvalidParameterValueException,
@@ -35,6 +35,7 @@ from aitsm_control.core.gains import STRUCTURAL_GAINS
 from aitsm_control.core.schema import (
     BOOL,
     INTEGER,
+    INTEGERS,
     NAMES,
     PER_JOINT,
     SCALAR,
@@ -95,6 +96,7 @@ _ROS_TYPES = {
     BOOL: Parameter.Type.BOOL,
     STRING: Parameter.Type.STRING,
     STRINGS: Parameter.Type.STRING_ARRAY,
+    INTEGERS: Parameter.Type.INTEGER_ARRAY,
 }
 
 
@@ -102,6 +104,7 @@ _TYPE_NAMES = {
     Parameter.Type.DOUBLE: 'double', Parameter.Type.DOUBLE_ARRAY: 'double array',
     Parameter.Type.STRING_ARRAY: 'string array', Parameter.Type.INTEGER: 'integer',
     Parameter.Type.BOOL: 'bool', Parameter.Type.STRING: 'string',
+    Parameter.Type.INTEGER_ARRAY: 'integer array',
 }
 
 
@@ -125,7 +128,8 @@ def descriptor(spec, n_joints=None):
         ``description`` with the paper's value or the default and the unit,
         ``additional_constraints`` with the valid values, ``read_only``, and a
         ``floating_point_range`` for a double with both bounds (rclpy checks its end points
-        as closed; :meth:`ParamSpec.parse` refuses an open end point with its own message).
+        as closed; :meth:`ParamSpec.parse` refuses an open end point with its own message),
+        or an ``integer_range`` (step 1) for an integer with both bounds.
     """
     d = ParameterDescriptor()
     d.name = spec.name
@@ -136,6 +140,10 @@ def descriptor(spec, n_joints=None):
     if spec.kind == SCALAR and spec.lower is not None and spec.upper is not None:
         d.floating_point_range = [FloatingPointRange(
             from_value=float(spec.lower), to_value=float(spec.upper), step=0.0)]
+    if spec.kind == INTEGER and spec.lower is not None and spec.upper is not None:
+        lower = int(spec.lower) + (1 if spec.lower_open else 0)
+        upper = int(spec.upper) - (1 if spec.upper_open else 0)
+        d.integer_range = [IntegerRange(from_value=lower, to_value=upper, step=1)]
     return d
 
 
@@ -156,6 +164,15 @@ _INT_TO_DOUBLE = {
     Parameter.Type.INTEGER_ARRAY: (Parameter.Type.DOUBLE_ARRAY,
                                    lambda v: [float(x) for x in v]),
 }
+
+
+def _coerce_to_array(parameter, expected_type):
+    """One integer given for an integer array parameter, as a list of one
+    (``cpu_affinity:=0`` means ``[0]``, as for ros2_control_node)."""
+    if parameter.type_ == Parameter.Type.INTEGER and \
+            expected_type == Parameter.Type.INTEGER_ARRAY:
+        return Parameter(parameter.name, expected_type, [parameter.value])
+    return parameter
 
 
 def coerce_to_double(parameter, expected_type):
@@ -192,8 +209,9 @@ def declare_parameters(node, specs, n_joints=None):
     """Declare every spec of a schema on ``node`` and return the values it starts with.
 
     An override (params file, ``-p``) that is an integer for a double parameter is
-    converted first (:func:`coerce_to_double`). The values are not validated beyond their
-    ROS type: the caller parses them with the schema, as a whole.
+    converted first (:func:`coerce_to_double`), and one integer for a list of integers
+    becomes a list of one. The values are not validated beyond their ROS type (and a
+    descriptor's range): the caller parses them with the schema, as a whole.
 
     Parameters
     ----------
@@ -205,7 +223,8 @@ def declare_parameters(node, specs, n_joints=None):
     Returns
     -------
     dict
-        ``{name: plain value}`` (lists for arrays; ``[]`` for a list of strings not given).
+        ``{name: plain value}`` (lists for arrays; ``[]`` for a list of strings or
+        integers not given).
 
     Raises
     ------
@@ -218,12 +237,20 @@ def declare_parameters(node, specs, n_joints=None):
     for spec in specs:
         name, expected = spec.name, ros_type(spec)
         if name in overrides:
-            overrides[name] = coerce_to_double(overrides[name], expected)
+            overrides[name] = _coerce_to_array(coerce_to_double(overrides[name], expected),
+                                               expected)
         default = spec.default_value(n_joints)
-        if spec.kind == STRINGS and not default:
-            default = expected  # an empty list has no type: declare by type, unset
+        desc = descriptor(spec, n_joints)
+        empty_list = spec.kind in (STRINGS, INTEGERS) and not default
+        if empty_list:
+            # rclpy cannot declare an empty list (it has no type): declare by type, writable,
+            # set it to [] if no override gave it a value, then make it read-only. Left
+            # unset, the node's get_parameters service would answer no value at all.
+            default, desc.read_only = expected, False
         try:
-            value = node.declare_parameter(name, default, descriptor(spec, n_joints)).value
+            value = node.declare_parameter(name, default, desc).value
+            if empty_list:
+                _fill_empty_list(node, spec, value, n_joints)
         except InvalidParameterTypeException as exc:
             raise ValueError(f'parameter {name!r}: {exc} (a {_TYPE_NAMES[expected]}: '
                              f'{spec.expected_text(n_joints)} [{spec.unit}])') from None
@@ -238,8 +265,19 @@ def declare_parameters(node, specs, n_joints=None):
                              f'must be {spec.constraints(n_joints)}') from None
         except ParameterException as exc:
             raise ValueError(f'parameter {name!r}: {exc}') from None
-        values[name] = [] if value is None and spec.kind == STRINGS else python_value(value)
+        values[name] = [] if empty_list and value is None else python_value(value)
     return values
+
+
+def _fill_empty_list(node, spec, value, n_joints):
+    """A list parameter just declared by type and writable: the value [] if it has none,
+    then the descriptor of ``spec`` (read-only if the spec is)."""
+    if value is None:
+        (result,) = node.set_parameters([Parameter(spec.name, ros_type(spec), [])])
+        if not result.successful:
+            raise ParameterException(result.reason, spec.name)
+    if spec.read_only:
+        node.set_descriptor(spec.name, descriptor(spec, n_joints))
 
 
 def coerce_to_declared(node, parameters):
