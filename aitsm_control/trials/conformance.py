@@ -192,6 +192,12 @@ def _compat(pub: QoSProfile, sub: QoSProfile) -> tuple[bool, str]:
     return c != QoSCompatibility.ERROR, reason.strip()
 
 
+#: Attempts of the NaN-command check, and the gap between two valid commands of this
+#: process that makes an attempt void (a driver's command timeout may have fired) [s].
+NAN_ATTEMPTS = 3
+STALL_S = 0.03
+
+
 def _effort_of(sample: Sample, names: Sequence[str]) -> list[float] | None:
     if len(sample.effort) != len(sample.name):
         return None
@@ -436,21 +442,32 @@ class _Checker:
 
             # The last valid command is re-sent between the NaN ones, so that a driver's
             # command watchdog (the simulator's command_timeout) does not fire meanwhile.
-            end = time.monotonic() + 0.3
-            changed = None
-            while time.monotonic() < end:
-                send_nan()
-                _spin_for(self.ex, 0.5 / COMMAND_RESEND_HZ)
-                send_js(last_good)
-                _spin_for(self.ex, 0.5 / COMMAND_RESEND_HZ)
-                last = self.col.last
-                seen = _effort_of(last, self.names) if last is not None else None
-                if seen is None or any(
-                    not abs(a - b) <= o.effort_tolerance
-                    for a, b in zip(seen, last_good, strict=True)
-                ):
-                    changed = seen
+            # If this process itself stalls longer than such a timeout (a loaded machine),
+            # a zero effort may be the watchdog's, not the NaN's: that attempt is repeated.
+            for _attempt in range(NAN_ATTEMPTS):
+                end = time.monotonic() + 0.3
+                changed = None
+                stalled = False
+                last_sent = time.monotonic()
+                while time.monotonic() < end:
+                    send_nan()
+                    _spin_for(self.ex, 0.5 / COMMAND_RESEND_HZ)
+                    send_js(last_good)
+                    now = time.monotonic()
+                    stalled = stalled or now - last_sent > STALL_S
+                    last_sent = now
+                    _spin_for(self.ex, 0.5 / COMMAND_RESEND_HZ)
+                    last = self.col.last
+                    seen = _effort_of(last, self.names) if last is not None else None
+                    if seen is None or any(
+                        not abs(a - b) <= o.effort_tolerance
+                        for a, b in zip(seen, last_good, strict=True)
+                    ):
+                        changed = seen
+                        break
+                if changed is None or not stalled or any(changed):
                     break
+                self._follow(send_js, last_good)   # the driver's timeout over: try again
             self.add(labels[1], changed is None,
                      'NaN command ignored, effort kept at the last valid command'
                      if changed is None else f'after a NaN command the effort is {changed}')
