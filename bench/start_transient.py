@@ -77,7 +77,6 @@ period) and kills its hogs, also on error. The logs of every start stay in ``--l
 """
 
 import argparse
-import contextlib
 import json
 import os
 import re
@@ -99,6 +98,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from rclpy.serialization import deserialize_message  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
+from aitsm_control.control.realtime import scheduled  # noqa: E402
 from aitsm_control.ros.spinning import BackgroundNode  # noqa: E402
 from aitsm_control.trials.processes import (  # noqa: E402
     NodeRunError,
@@ -217,24 +217,6 @@ def _ordered(msg, names):
     eff = np.asarray(msg.effort, dtype=float)
     return (pos[idx] if len(pos) == len(msg.name) else None,
             eff[idx] if len(eff) == len(msg.name) else None)
-
-
-@contextlib.contextmanager
-def scheduled(priority):
-    """Run the block with this thread at ``SCHED_FIFO priority`` (0: as it is); restores.
-
-    Threads and processes started in the block inherit the policy (Linux scheduling is per
-    thread: the listener's threads already running are not affected).
-    """
-    if priority <= 0:
-        yield
-        return
-    before = os.sched_getscheduler(0), os.sched_getparam(0)
-    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-    try:
-        yield
-    finally:
-        os.sched_setscheduler(0, before[0], before[1])
 
 
 def chrt_works(priority):

@@ -14,9 +14,12 @@ on a loaded machine shifts nothing) and the controller's ``controller/state``:
 - a three-point JointTrajectory, a refused bad one, and ``goto``;
 - ``trial --mode realtime`` tracks (``test_lockstep.py``).
 
-The tolerances are the package's targets widened for a loaded CI machine (2 shared cores):
-the point is that the arm is held, not fine timing. What the targets are measured at:
-``bench/start_transient.py`` and ``docs/safety.md`` ("Faults and restarts").
+Both nodes run at ``SCHED_FIFO`` :data:`NODE_PRIORITY` (as under ``chrt -f``), as the
+README advises for a shared or loaded machine: at normal priority a CI machine's other work
+decides whether the controller gets its ticks, and a controller that gets 40 % of them
+cannot hold an arm (``bench/start_transient.py`` measures both). The tolerances are the
+package's targets widened for a loaded CI machine: the point is that the arm is held, not
+fine timing.
 """
 
 import math
@@ -36,6 +39,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from aitsm_control.control.realtime import scheduled
 from aitsm_control.control.state_layout import decode_state
 from aitsm_control.ros.qos import publisher_qos, reference_qos, state_qos
 from aitsm_control.ros.spinning import BackgroundNode
@@ -53,6 +57,8 @@ GAP_MOVE_DEG = 1.0
 GAP_END_DEG = 0.3
 #: The goal of a trajectory and of goto, 1 s after the end [deg] (target 0.2 tuned).
 GOAL_TOLERANCE_DEG = 0.4
+#: SCHED_FIFO priority of the nodes (0 where the OS refuses: normal priority).
+NODE_PRIORITY = 20
 
 pytestmark = pytest.mark.slow
 
@@ -157,16 +163,29 @@ class RealtimeArm:
         self.procs = RunProcesses(self.namespace, self.domain, tmp)
         self.tmp = tmp
         remap = ['-r', 'joint_states:=joint_states_driver'] if relay else []
-        self.procs.start('simulator', 'aitsm_control.nodes.simulator',
-                         ['--params-file', str(CONFIG / 'simulator.yaml'), *remap])
+        with scheduled(NODE_PRIORITY):
+            self.procs.start('simulator', 'aitsm_control.nodes.simulator',
+                             ['--params-file', str(CONFIG / 'simulator.yaml'), *remap])
         self.listener.wait(lambda: len(self.listener.samples) > 200, START_TIMEOUT_S,
                            'the held arm', self.procs)
         _, q = self.listener.arm()
         self.q_start = q[-1].copy()
-        self.procs.start('controller', 'aitsm_control.nodes.controller',
-                         ['--params-file', str(CONFIG / controller_config)])
+        with scheduled(NODE_PRIORITY):
+            self.procs.start('controller', 'aitsm_control.nodes.controller',
+                             ['--params-file', str(CONFIG / controller_config)])
         self.listener.wait(lambda: self.listener.first_command_stamp is not None,
                            START_TIMEOUT_S, 'the first command', self.procs)
+
+    def after(self, seconds, last):
+        """The arm's last ``last`` seconds of samples, once ``seconds`` more have come in
+        from now (counted in samples at 1 kHz: this listener may lag the arm, so its
+        newest stamp is no clock; the lag is well under the margin of ``seconds - last``)."""
+        n0 = len(self.listener.samples)
+        n = int(seconds * 1000)
+        self.listener.wait(lambda: len(self.listener.samples) >= n0 + n,
+                           START_TIMEOUT_S + seconds, f'{seconds} s of samples', self.procs)
+        _, q = self.listener.arm()
+        return q[-int(last * 1000):]
 
     def window(self, t0, t1):
         """The arm's samples stamped in [t0, t1] (waits for them)."""
@@ -232,18 +251,16 @@ def test_a_50_ms_gap_of_joint_states_while_holding_costs_no_pose(realtime_arm):
 def test_a_trajectory_a_refused_one_and_goto(realtime_arm):
     arm = realtime_arm('aitsm_tuned.yaml')
     listener = arm.listener
-    t_sent = listener.last_stamp()
     goal = np.radians([10.0, -5.0])
     listener.send([1.0, 2.0, 3.0], [np.radians([5.0, 0.0]), np.radians([12.0, -8.0]), goal])
-    _, q = arm.window(t_sent + 4.0, t_sent + 4.5)
+    q = arm.after(5.0, 0.5)           # the end is due 3 s after sending: 1.5-2 s after it
     final = _deg(np.abs(q - goal).max(axis=0))
     print(f'three-point trajectory: |q - goal| 1 s after the end = {final.round(3)} deg')
     assert np.all(final <= GOAL_TOLERANCE_DEG), final
 
     # A trajectory through an absurd point is refused whole; the arm stays at the goal.
-    t_bad = listener.last_stamp()
     listener.send([1.0], [[1e6, 0.0]])
-    _, q = arm.window(t_bad, t_bad + 1.5)
+    q = arm.after(1.5, 1.5)
     stayed = _deg(np.abs(q - goal).max(axis=0))
     assert np.all(stayed <= GOAL_TOLERANCE_DEG), stayed
     log = (arm.tmp / 'controller.log').read_text(errors='replace')
@@ -256,8 +273,7 @@ def test_a_trajectory_a_refused_one_and_goto(realtime_arm):
                           '-r', f'__ns:={arm.namespace}'], env=env, capture_output=True,
                          text=True, timeout=300)
     assert out.returncode == 0, out.stdout + out.stderr
-    t_done = listener.last_stamp()
-    _, q = arm.window(t_done, t_done + 0.5)
+    q = arm.after(3.0, 0.5)
     final = _deg(np.abs(q - np.radians([-8.0, 6.0])).max(axis=0))
     print(f'goto: |q - goal| after it returned = {final.round(3)} deg; {out.stdout.strip()}')
     assert np.all(final <= GOAL_TOLERANCE_DEG), final

@@ -29,6 +29,7 @@ measurements behind the defaults.
 This module never imports rclpy.
 """
 
+import contextlib
 import ctypes
 import errno
 import os
@@ -43,7 +44,7 @@ from aitsm_control.core.schema import BOOL, INTEGER, INTEGERS, ParamSpec, format
 __all__ = ['APPLIED', 'DEFAULT_CPU_AFFINITY', 'DEFAULT_LOCK_MEMORY', 'DEFAULT_THREAD_PRIORITY',
            'REALTIME_PARAMS', 'REALTIME_PARAM_NAMES', 'REFUSED', 'THREAD_PRIORITY_MAX',
            'UNCHANGED', 'Outcome', 'Settings', 'allowed_cores', 'apply', 'configure_sched_fifo',
-           'lock_memory', 'parse_settings', 'set_cpu_affinity', 'thread_policy']
+           'lock_memory', 'parse_settings', 'scheduled', 'set_cpu_affinity', 'thread_policy']
 
 #: Highest SCHED_FIFO priority on Linux (``sched_get_priority_max``).
 THREAD_PRIORITY_MAX = 99
@@ -391,3 +392,27 @@ def apply(settings, logger=None):
             if o.refused:
                 logger.warning(o.warning())
     return outcomes
+
+
+@contextlib.contextmanager
+def scheduled(priority):
+    """Run the block with the calling thread at ``SCHED_FIFO priority``; restore it after.
+
+    Processes and threads started in the block inherit the policy (Linux schedules per
+    thread), as under ``chrt -f priority``: how the tests and the benchmarks start nodes at
+    real-time priority. ``priority <= 0``, or an OS that refuses it, leaves the thread as it
+    is; the block then gets ``False``, else ``True``.
+    """
+    if priority <= 0:
+        yield False
+        return
+    before = os.sched_getscheduler(0), os.sched_getparam(0)
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except OSError:
+        yield False
+        return
+    try:
+        yield True
+    finally:
+        os.sched_setscheduler(0, before[0], before[1])
