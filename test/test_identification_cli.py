@@ -69,15 +69,20 @@ def test_bad_input_exits_2_naming_it_and_writes_nothing(tmp_path, capsys):
              '--init')
 
 
-def test_non_finite_samples_are_dropped_and_counted_in_the_report(tmp_path):
-    # A real excitation (identify needs motion to fit), with NaNs put in.
-    out = tmp_path / 'trial'
+@pytest.fixture(scope='module')
+def excitation_bag(tmp_path_factory):
+    """A 20 s offline excitation of the shipped arm (identify needs motion to fit)."""
+    out = tmp_path_factory.mktemp('excitation') / 'trial'
     assert trial_main(['--mode', 'offline', '--scenario', 'excitation', '--controller',
                        'aitsm', '--excitation-duration', '20', '--out', str(out),
                        '--no-plots']) == 0
-    bag = out / 'bags' / 'excitation_aitsm'
+    return out / 'bags' / 'excitation_aitsm'
+
+
+def test_non_finite_samples_are_dropped_and_counted_in_the_report(tmp_path, excitation_bag):
+    # A real excitation, with NaNs put in.
     from aitsm_control.identification.data import read_bag
-    data = read_bag(bag, JOINTS)
+    data = read_bag(excitation_bag, JOINTS)
     seg = data.segments[0]
     position = np.vstack([seg.q, seg.q[-1:]])
     effort = np.vstack([seg.tau[:1], seg.tau])
@@ -91,6 +96,30 @@ def test_non_finite_samples_are_dropped_and_counted_in_the_report(tmp_path):
     report = (tmp_path / 'id' / 'report.md').read_text()
     assert 'dropped 2 (non finite)' in report
     assert load_simulator_params(tmp_path / 'id' / 'simulator_identified.yaml')
+
+
+def test_a_value_clamped_to_its_range_is_a_warning_and_a_report_row(tmp_path, excitation_bag,
+                                                                    capsys):
+    # Joint 2's link viscous friction kept (--fix) at more than the identified total FV2
+    # (0.35 N m s/rad on the shipped arm): the motor damping, the total less the kept part,
+    # comes out below 0 and is written as 0.
+    shipped = load_simulator_params(find_config_file('simulator.yaml'))
+    start = shipped.replace(viscous_friction=(shipped.viscous_friction[0], 0.5))
+    (tmp_path / 'start.yaml').write_text(
+        '/**/simulator:\n  ros__parameters:\n'
+        + ''.join(f'    {k}: {v}\n' for k, v in start.to_mapping().items()))
+    assert main([str(excitation_bag), '--init', str(tmp_path / 'start.yaml'), '--fix',
+                 'viscous_friction[1]', '--no-elastic', '--no-plots', '--out',
+                 str(tmp_path / 'id')]) == 0
+    printed = capsys.readouterr().out
+    assert 'warning: motor_damping[1] came out as -0.1' in printed
+    assert 'outside its range >= 0; written as 0 N m s/rad' in printed
+    found = load_simulator_params(tmp_path / 'id' / 'simulator_identified.yaml')
+    assert found.motor_damping[1] == 0.0 and found.viscous_friction[1] == 0.5
+    report = (tmp_path / 'id' / 'report.md').read_text()
+    section = report.split('## Values clamped to their range')[1].split('\n## ')[0]
+    assert '| `motor_damping[1]` | -0.1' in section
+    assert 'less the kept viscous_friction[1]' in section
 
 
 def test_the_console_script_runs_as_a_process(tmp_path):

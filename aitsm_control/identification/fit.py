@@ -50,6 +50,7 @@ from aitsm_control.plant import ArmParams
 
 from .data import IdentificationInputError, JointData
 from .model import BASE_NAMES, BASE_TEXT, BASE_UNITS, base_parameters, regressor
+from .ranges import clamp
 from .simulate import WindowSet, simulate_windows
 
 __all__ = [
@@ -207,10 +208,28 @@ def _set(values, scalar, value):
     values[name] = tuple(pair)
 
 
-def _with(p, changes):
-    """``p`` with some 'field[i]' values changed."""
+def _with(p, changes, clamps=None, reasons=None):
+    """``p`` with some 'field[i]' values changed, each clamped to its range.
+
+    Parameters
+    ----------
+    p : ArmParams
+    changes : dict of str to float
+        Per 'field[i]', the new value.
+    clamps : list of Clamp, optional
+        Appended to for each value the clamp moves by more than round-off
+        (:func:`aitsm_control.identification.ranges.clamp`).
+    reasons : dict of str to str, optional
+        What a value was computed from, for its record.
+
+    Returns
+    -------
+    ArmParams
+    """
     values = {name: getattr(p, name) for name in FITTABLE}
     for scalar, value in changes.items():
+        value = clamp(scalar, value, p, _get(p, scalar), (reasons or {}).get(scalar, ''),
+                      clamps)
         _set(values, scalar, value)
     return p.replace(**values)
 
@@ -576,7 +595,7 @@ INERTIAL = ('link_masses[0]', 'link_masses[1]', 'link_com[0]', 'link_com[1]',
             'link_inertias[0]', 'link_inertias[1]', 'motor_inertia[0]')
 
 
-def physical_values(base_fit, init, fixed, warnings):
+def physical_values(base_fit, init, fixed, warnings, clamps=None):
     """Step 2: one consistent set of physical values (module docstring).
 
     Parameters
@@ -586,6 +605,8 @@ def physical_values(base_fit, init, fixed, warnings):
     fixed : set of str
         'field[i]' values kept.
     warnings : list of str
+    clamps : list of Clamp, optional
+        Appended to for each value clamped to its range by more than round-off.
 
     Returns
     -------
@@ -593,7 +614,7 @@ def physical_values(base_fit, init, fixed, warnings):
     """
     est = dict(zip(BASE_NAMES, base_fit.estimate, strict=True))
     fitted = base_fit.identified
-    changes = {}
+    changes, reasons = {}, {}
     # Direct ones: the motor inertia of joint 2, the Coulomb friction.
     for name, scalar in (('IM2', 'motor_inertia[1]'), ('FC1', 'coulomb_friction[0]'),
                          ('FC2', 'coulomb_friction[1]')):
@@ -608,15 +629,15 @@ def physical_values(base_fit, init, fixed, warnings):
             continue
         total = est[name]
         free = [k for k in (fv_key, dm_key) if k not in fixed]
-        kept = sum(_get(init, k) for k in (fv_key, dm_key) if k in fixed)
-        rest = total - kept
-        if rest < 0.0:
-            warnings.append(f'{name} = {total:.4g} is below the kept part ({kept:.4g}); the '
-                            'free part is set to 0')
-            rest = 0.0
+        kept = [k for k in (fv_key, dm_key) if k in fixed]
+        # The free part is the total less the kept one: below 0 if the kept one is larger,
+        # and then clamped to 0 (a warning and a row of the report).
+        rest = total - sum(_get(init, k) for k in kept)
         share = sum(_get(init, k) for k in free)
         for k in free:
             changes[k] = rest * (_get(init, k) / share if share > 0 else 1.0 / len(free))
+            reasons[k] = (f'{name} = {total:.4g} less the kept {", ".join(kept)}' if kept
+                          else f'{name} = {total:.4g} in the starting proportion')
     # Inertial: the smallest relative change that reproduces ZZ1R, ZZ2, MX1R, MX2.
     targets = [i for i, name in enumerate(('ZZ1R', 'ZZ2', 'MX1R', 'MX2')) if name in fitted]
     keys = [k for k in INERTIAL if k not in fixed]
@@ -654,7 +675,7 @@ def physical_values(base_fit, init, fixed, warnings):
                             f'physical bounds reproduces the identified {off} exactly; the '
                             'closest set is written')
         changes.update(zip(keys, x, strict=True))
-    return _with(init, changes)
+    return _with(init, changes, clamps, reasons)
 
 
 # --------------------------------------------------------------------------- step 3
@@ -697,19 +718,27 @@ def _elastic_candidates(p, fixed, base_fit):
     return names
 
 
-def _apply_elastic(p, names, values):
-    """``p`` with the elastic values set, the compensating link values adjusted."""
-    changes = {}
+def _apply_elastic(p, names, values, clamps=None):
+    """``p`` with the elastic values set, the compensating link values adjusted.
+
+    The link values are differences (link 1's inertia is the total less the motor's, the
+    link's viscous friction the total less the motor's damping); like every value, they are
+    clamped to their range, and ``clamps`` records a clamp beyond round-off.
+    """
+    changes, reasons = {}, {}
     for scalar, value in zip(names, values, strict=True):
         changes[scalar] = value
         if scalar == 'motor_inertia[0]':
             changes['link_inertias[0]'] = (_get(p, 'link_inertias[0]')
                                            + _get(p, 'motor_inertia[0]') - value)
+            reasons['link_inertias[0]'] = ('link and motor inertia of joint 1 less the '
+                                           'motor_inertia[0] the output error found')
         elif scalar.startswith('motor_damping'):
             j = int(scalar[-2])
-            changes[_scalar('viscous_friction', j)] = (
-                _get(p, _scalar('viscous_friction', j)) + _get(p, scalar) - value)
-    return _with(p, changes)
+            key = _scalar('viscous_friction', j)
+            changes[key] = _get(p, key) + _get(p, scalar) - value
+            reasons[key] = f'FV{j + 1} less the {scalar} the output error found'
+    return _with(p, changes, clamps, reasons)
 
 
 def _log_bounds(p, names):
@@ -766,7 +795,7 @@ def _detrend_basis(length, skip, degree):
     return basis
 
 
-def fit_elastic(p, prep, fixed, base_fit, options, warnings, encoder_step):
+def fit_elastic(p, prep, fixed, base_fit, options, warnings, encoder_step, clamps=None):
     """Step 3: the elastic terms by output error (module docstring).
 
     Parameters
@@ -780,6 +809,8 @@ def fit_elastic(p, prep, fixed, base_fit, options, warnings, encoder_step):
     warnings : list of str
     encoder_step : float [rad]
         Quantization of the position (0 if none): sets the residual's noise floor.
+    clamps : list of Clamp, optional
+        Appended to for each written value clamped to its range by more than round-off.
 
     Returns
     -------
@@ -868,7 +899,7 @@ def fit_elastic(p, prep, fixed, base_fit, options, warnings, encoder_step):
                            'exponents': dict(zip(names, v.tolist(), strict=True)),
                            'ratio_to_start': float(np.exp(v @ sol.x)),
                            'rel_se': float(sd_lead[k])})
-    arm = _apply_elastic(p, names, final)
+    arm = _apply_elastic(p, names, final, clamps)
     res_start = np.sqrt(np.mean(np.square(r_start.reshape(-1, 2)), axis=0))
     res_final = np.sqrt(np.mean(np.square(data_residual(x_final).reshape(-1, 2)), axis=0))
     return arm, ElasticFit(names, start, start * np.exp(sol.x), rel_se, final, directions,
@@ -907,6 +938,8 @@ class IdentificationResult:
     options : FitOptions
     timing : dict of str to float [s]
     fit_prepared, validation_prepared : Prepared or None
+    clamps : list of Clamp
+        Values moved into their range by more than round-off (each also a warning).
     """
 
     init: ArmParams
@@ -920,6 +953,7 @@ class IdentificationResult:
     timing: dict = field(default_factory=dict)
     fit_prepared: Prepared | None = None
     validation_prepared: Prepared | None = None
+    clamps: list = field(default_factory=list)
 
 
 def _status_table(init, params, base, elastic, fixed):
@@ -1035,15 +1069,18 @@ def identify(data, init, fixed=(), options=FitOptions(), validation=None, progre
     timing['least_squares_s'] = time.perf_counter() - t0
 
     say('step 2: physical values')
-    params = physical_values(base, init, fixed, warnings)
+    clamps = []
+    params = physical_values(base, init, fixed, warnings, clamps)
 
     elastic = None
     if options.elastic:
         t0 = time.perf_counter()
         say('step 3: elastic terms (output error)')
         encoder = math.radians(init.encoder_resolution_deg)
-        params, elastic = fit_elastic(params, prep, fixed, base, options, warnings, encoder)
+        params, elastic = fit_elastic(params, prep, fixed, base, options, warnings, encoder,
+                                      clamps)
         timing['output_error_s'] = time.perf_counter() - t0
     status = _status_table(init, params, base, elastic, fixed)
+    warnings.extend(c.text(UNITS.get(c.name.partition('[')[0], '')) for c in clamps)
     return IdentificationResult(init, params, base, elastic, status, warnings, fixed, options,
-                                timing, prep, val_prep)
+                                timing, prep, val_prep, clamps)

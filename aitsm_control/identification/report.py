@@ -229,6 +229,18 @@ def render_report(result, sources, predictions, command=None, figures=()):
     lines += ['', 'Kept from the starting file: every other value (link lengths, gravity, '
               'payload, encoder, limits, start pose, disturbance, rates).', '']
 
+    lines += ['## Values clamped to their range', '',
+              "Every written value lies in its range of the simulator's schema; a value the "
+              'fit computed outside it (a difference such as the link viscous friction, the '
+              'identified total less the motor damping) is set to the bound.', '']
+    if result.clamps:
+        lines += _table(['value', 'computed', 'written', 'range', 'computed from'],
+                        [[f'`{c.name}`', f'{c.computed:.6g}', f'{c.written:.6g}', c.rule,
+                          c.reason or '-'] for c in result.clamps])
+        lines.append('')
+    else:
+        lines += ['None beyond round-off.', '']
+
     lines += ['## Warnings', '']
     lines += [f'- {w}' for w in result.warnings] or ['- none']
     lines.append('')
