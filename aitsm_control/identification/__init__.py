@@ -5,7 +5,9 @@
 - :mod:`.model`: the base parameters joint-side data determines, and their regressor;
 - :mod:`.data`: joint data from rosbag2 bags (JointState or controller/state), and
   JointState bags written from offline runs;
-- :mod:`.fit`: least squares, physical values, output error;
+- :mod:`.fit`: least squares, physical values, the friction's velocity scale, output error;
+- :mod:`.friction`: the velocity scale's search on the reversals; :mod:`.ranges`: every
+  written value within its range in the simulator's schema;
 - :mod:`.validate`, :mod:`.report`, :mod:`.cli`: the prediction of held-out data, the
   outputs, the command.
 

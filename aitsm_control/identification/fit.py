@@ -1,6 +1,6 @@
 """Fit the simulated arm's parameters to joint data: the method of ``identify``.
 
-Three steps (see ``docs/identification.md``):
+Four steps (see ``docs/identification.md``):
 
 1. **Base parameters by weighted linear least squares.** The position is low-passed with a
    zero-phase filter (``state_cutoff_hz``) and differentiated; the rigid-arm regressor
@@ -17,8 +17,14 @@ Three steps (see ``docs/identification.md``):
    combinations of the seven inertial values and the sum of link and motor damping; among
    all sets that reproduce them exactly within the physical bounds (masses and inertias
    > 0, 0 <= lc <= l), the one with the smallest relative change from the starting file is
-   written, and every value so set is labelled as such.
-3. **Output error for the elastic terms.** Short windows of the recorded motion are
+   written, and every value so set is labelled as such. Every value is clamped to its
+   range in the simulator's schema (:mod:`aitsm_control.identification.ranges`).
+3. **The velocity scale of the Coulomb friction** (``friction_velocity_scale``, nonlinear
+   in the regressor), by output error on windows centred on the reversals, the friction
+   terms at their least-squares values for each trial value
+   (:mod:`aitsm_control.identification.friction`). Steps 1 and 2 run again with the value
+   found.
+4. **Output error for the elastic terms.** Short windows of the recorded motion are
    simulated with the full flexible-joint model from the estimated states, driven by the
    measured torque; the cable stiffness and damping, the split of joint 1's inertia
    between link and motor, and the split of damping between link and motor are fitted
@@ -30,10 +36,11 @@ Three steps (see ``docs/identification.md``):
 
 This module never imports rclpy.
 
-Why one module of some 1000 lines: the three steps of the fit (least squares on the
-regressor, the consistent physical set, the output-error refinement) hand each other
-their intermediate results and uncertainties; split, each would need the others'
-private structures. The step functions are separate and tested one by one.
+Why one module of some 1300 lines: the steps of the fit (least squares on the regressor,
+the consistent physical set, the velocity scale's profile over the least squares, the
+output-error refinement) hand each other their intermediate results and uncertainties;
+split, each would need the others' private structures. The step functions are separate and
+tested one by one; the velocity scale's search itself is in its own module.
 """
 
 from __future__ import annotations
@@ -49,6 +56,7 @@ from scipy import ndimage, optimize, signal
 from aitsm_control.plant import ArmParams
 
 from .data import IdentificationInputError, JointData
+from .friction import MIN_REVERSALS, VelocityScaleFit, fit_velocity_scale, min_velocity_scale
 from .model import BASE_NAMES, BASE_TEXT, BASE_UNITS, base_parameters, regressor
 from .ranges import clamp
 from .simulate import WindowSet, simulate_windows
@@ -67,9 +75,13 @@ __all__ = [
 FITTABLE = ('link_masses', 'link_com', 'link_inertias', 'motor_inertia', 'motor_damping',
             'cable_stiffness', 'cable_damping', 'coulomb_friction', 'viscous_friction')
 
+#: Arm-file values the fit may change that are one number for the arm.
+FITTABLE_SCALARS = ('friction_velocity_scale',)
+
 #: Values always kept from the starting file: known (link lengths, gravity, the encoder),
 #: set by the user (payload, limits, the start pose) or not identified from joint data.
-ALWAYS_KEPT = tuple(f.name for f in dataclasses.fields(ArmParams) if f.name not in FITTABLE)
+ALWAYS_KEPT = tuple(f.name for f in dataclasses.fields(ArmParams)
+                    if f.name not in FITTABLE + FITTABLE_SCALARS)
 
 #: The physical values behind each base parameter ('field[i]').
 BASE_INGREDIENTS = {
@@ -90,7 +102,11 @@ UNITS = {
     'link_masses': 'kg', 'link_com': 'm', 'link_inertias': 'kg m^2', 'motor_inertia': 'kg m^2',
     'motor_damping': 'N m s/rad', 'cable_stiffness': 'N m/rad', 'cable_damping': 'N m s/rad',
     'coulomb_friction': 'N m', 'viscous_friction': 'N m s/rad',
+    'friction_velocity_scale': 'rad/s',
 }
+
+#: The velocity scale of the Coulomb friction (one for both joints).
+VS = 'friction_velocity_scale'
 
 
 @dataclass(frozen=True)
@@ -110,7 +126,7 @@ class FitOptions:
     block_s : float [s]
         Block length of the bootstrap.
     elastic : bool
-        Run step 3 (output error).
+        Run step 4 (the elastic terms by output error).
     window_s, burn_in_s : float [s]
         Length of an output-error window and its start left out of the residual.
     max_windows : int
@@ -128,8 +144,30 @@ class FitOptions:
         by 2 % on a fast excitation, 10-20 % on the paper's slow sinusoids).
     edge_s : float [s]
         Left out at both ends of a segment (filter transients).
+    velocity_scale : bool
+        Search the Coulomb friction's velocity scale ``v_s`` (output error on the reversals,
+        :mod:`aitsm_control.identification.friction`).
+    reversal_window_s : float [s]
+        Length of a reversal window, centred on the reversal.
+    reversal_speed_rad_s : float [rad/s]
+        A reversal counts where the joint moves faster than this before and after it.
+    max_reversal_windows : int
+        Reversal windows per joint at most.
+    velocity_scale_max : float [rad/s]
+        Upper end of the search; the lower end is the smallest value the plant integrates
+        stably (:func:`aitsm_control.identification.friction.min_velocity_scale`).
+    velocity_scale_grid_per_decade : int
+        Grid points per decade of ``v_s`` before the refinement.
+    velocity_scale_xatol : float
+        Tolerance of the refinement in ``ln v_s``.
+    velocity_scale_max_se : float
+        Largest standard error of ``ln v_s`` for a value the fit reports as identified (a
+        factor ``exp`` of it either way; the closed loop hardly changes within a factor 2,
+        docs/identification.md). A value sharper than the data resolve (its interval
+        reaching the lower end of the search) is identified as an upper bound where the
+        starting value lies above it.
     seed : int
-        Seed of the bootstrap.
+        Seed of the bootstraps.
     """
 
     state_cutoff_hz: float = 15.0
@@ -146,6 +184,14 @@ class FitOptions:
     low_speed_rad_s: float = 0.05
     low_speed_margin_s: float = 0.05
     edge_s: float = 0.25
+    velocity_scale: bool = True
+    reversal_window_s: float = 0.3
+    reversal_speed_rad_s: float = 0.02
+    max_reversal_windows: int = 120
+    velocity_scale_max: float = 1.0
+    velocity_scale_grid_per_decade: int = 5
+    velocity_scale_xatol: float = 0.02
+    velocity_scale_max_se: float = 0.5
     seed: int = 0
 
 
@@ -166,6 +212,8 @@ def parse_fix(items):
     Returns
     -------
     set of str
+        ``'field[i]'``, or ``'field'`` for a value of the whole arm
+        (:data:`FITTABLE_SCALARS`).
 
     Raises
     ------
@@ -182,8 +230,14 @@ def parse_fix(items):
             if base not in names:
                 raise IdentificationInputError(
                     f'--fix {token}: not a simulator parameter; the fitted ones are '
-                    f'{", ".join(FITTABLE)} (per joint: name[0], name[1]); '
-                    f'{", ".join(ALWAYS_KEPT)} are always kept')
+                    f'{", ".join(FITTABLE)} (per joint: name[0], name[1]) and '
+                    f'{", ".join(FITTABLE_SCALARS)}; {", ".join(ALWAYS_KEPT)} are always kept')
+            if base in FITTABLE_SCALARS:
+                if rest:
+                    raise IdentificationInputError(f'--fix {token}: {base} is one value for '
+                                                   'the arm, without a joint index')
+                out.add(base)
+                continue
             if base not in FITTABLE:
                 continue  # always kept anyway
             if rest:
@@ -197,11 +251,16 @@ def parse_fix(items):
 
 
 def _get(p, scalar):
+    if scalar in FITTABLE_SCALARS:
+        return float(getattr(p, scalar))
     name, j = scalar[:-3], int(scalar[-2])
     return float(getattr(p, name)[j])
 
 
 def _set(values, scalar, value):
+    if scalar in FITTABLE_SCALARS:
+        values[scalar] = float(value)
+        return
     name, j = scalar[:-3], int(scalar[-2])
     pair = list(values[name])
     pair[j] = float(value)
@@ -215,7 +274,7 @@ def _with(p, changes, clamps=None, reasons=None):
     ----------
     p : ArmParams
     changes : dict of str to float
-        Per 'field[i]', the new value.
+        Per 'field[i]' (or 'field' of :data:`FITTABLE_SCALARS`), the new value.
     clamps : list of Clamp, optional
         Appended to for each value the clamp moves by more than round-off
         (:func:`aitsm_control.identification.ranges.clamp`).
@@ -226,7 +285,7 @@ def _with(p, changes, clamps=None, reasons=None):
     -------
     ArmParams
     """
-    values = {name: getattr(p, name) for name in FITTABLE}
+    values = {name: getattr(p, name) for name in FITTABLE + FITTABLE_SCALARS}
     for scalar, value in changes.items():
         value = clamp(scalar, value, p, _get(p, scalar), (reasons or {}).get(scalar, ''),
                       clamps)
@@ -254,6 +313,10 @@ class Prepared:
     segment : (m,) int
         Index of the segment of each sample.
     dt : float [s]
+    velocity_scale : float [rad/s]
+        The ``v_s`` of the Coulomb columns of ``y_f``.
+    sos_fit : ndarray
+        The filter applied to the regressor and the torque (second-order sections).
     """
 
     t: np.ndarray
@@ -267,9 +330,34 @@ class Prepared:
     interior: np.ndarray
     segment: np.ndarray
     dt: float
+    velocity_scale: float = math.nan
+    sos_fit: np.ndarray | None = None
 
     def __len__(self):
         return int(self.t.shape[0])
+
+    def with_velocity_scale(self, velocity_scale):
+        """The same data with the Coulomb columns of ``y_f`` for another ``v_s``.
+
+        Parameters
+        ----------
+        velocity_scale : float [rad/s]
+
+        Returns
+        -------
+        Prepared
+            ``self`` if ``velocity_scale`` is already its own.
+        """
+        if velocity_scale == self.velocity_scale:
+            return self
+        y_f = self.y_f.copy()
+        for seg in np.unique(self.segment):
+            idx = np.flatnonzero(self.segment == seg)
+            coulomb = np.tanh(self.dq[idx] / velocity_scale)
+            filtered = signal.sosfiltfilt(self.sos_fit, coulomb, axis=0)
+            for j, name in enumerate(('FC1', 'FC2')):
+                y_f[idx, j, BASE_NAMES.index(name)] = filtered[:, j]
+        return dataclasses.replace(self, y_f=y_f, velocity_scale=float(velocity_scale))
 
 
 def prepare_segments(segments, dt, arm, options):
@@ -314,7 +402,8 @@ def prepare_segments(segments, dt, arm, options):
         parts.append((seg.t, seg.q, seg.tau, q, dq, ddq, y_f, tau_f, interior,
                       np.full(len(seg), index)))
     cat = [np.concatenate([p[i] for p in parts]) for i in range(10)]
-    return Prepared(*cat, dt=dt)
+    return Prepared(*cat, dt=dt, velocity_scale=float(arm.friction_velocity_scale),
+                    sos_fit=sos_fit)
 
 
 #: Rest kept before the first and after the last motion of a segment [s].
@@ -392,6 +481,7 @@ class BaseFit:
     condition: float
     still: tuple = ()
     joint_names: tuple = ('joint1', 'joint2')
+    weights: np.ndarray | None = None
 
     @property
     def identified(self):
@@ -549,7 +639,39 @@ def fit_base(prep, start, fixed_base, options, warnings, joint_names=('joint1', 
     s = np.linalg.svd(a_free, compute_uv=False)
     return BaseFit(BASE_NAMES, start, estimate, se, status, residual_rms, torque_rms, r2,
                    int(keep.sum()), float(s[0] / s[-1]) if s[-1] > 0 else math.inf,
-                   tuple(still), tuple(joint_names))
+                   tuple(still), tuple(joint_names), weights)
+
+
+def refit_base(prep, base, options):
+    """The base parameters of step 1 for another regressor, without the bootstrap.
+
+    The same rows, free parameters and joint weights as ``base``; for the profile over the
+    friction's velocity scale (``prep`` with other Coulomb columns).
+
+    Parameters
+    ----------
+    prep : Prepared
+    base : BaseFit
+        From :func:`fit_base` on the same samples.
+    options : FitOptions
+
+    Returns
+    -------
+    (9,) ndarray
+        The estimate (a negative one set to 0, as in :func:`fit_base`).
+    """
+    fs = 1.0 / prep.dt
+    step = max(1, int(fs / (8.0 * options.fit_cutoff_hz)))
+    rows = np.flatnonzero(prep.interior)[::step]
+    keep = _moving_rows(prep, rows, options, [], base.joint_names)[0]
+    a = prep.y_f[rows] * keep[:, :, None]
+    b = prep.tau_f[rows] * keep
+    free = [i for i, st in enumerate(base.status) if st == 'identified']
+    known = [i for i in range(len(BASE_NAMES)) if i not in free]
+    estimate = base.estimate.copy()
+    b_free = b - a[:, :, known] @ estimate[known]
+    estimate[free] = _wls(a, b_free, free, base.weights)
+    return np.maximum(estimate, 0.0)
 
 
 def _block_bootstrap(a, b, free, weights, block, count, rng):
@@ -595,7 +717,7 @@ INERTIAL = ('link_masses[0]', 'link_masses[1]', 'link_com[0]', 'link_com[1]',
             'link_inertias[0]', 'link_inertias[1]', 'motor_inertia[0]')
 
 
-def physical_values(base_fit, init, fixed, warnings, clamps=None):
+def physical_values(base_fit, init, fixed, warnings, clamps=None, friction_only=False):
     """Step 2: one consistent set of physical values (module docstring).
 
     Parameters
@@ -607,6 +729,8 @@ def physical_values(base_fit, init, fixed, warnings, clamps=None):
     warnings : list of str
     clamps : list of Clamp, optional
         Appended to for each value clamped to its range by more than round-off.
+    friction_only : bool
+        Set the Coulomb and viscous friction only; every other value stays as in ``init``.
 
     Returns
     -------
@@ -618,7 +742,7 @@ def physical_values(base_fit, init, fixed, warnings, clamps=None):
     # Direct ones: the motor inertia of joint 2, the Coulomb friction.
     for name, scalar in (('IM2', 'motor_inertia[1]'), ('FC1', 'coulomb_friction[0]'),
                          ('FC2', 'coulomb_friction[1]')):
-        if name in fitted and scalar not in fixed:
+        if name in fitted and scalar not in fixed and not (friction_only and name == 'IM2'):
             changes[scalar] = max(est[name], min_motor_inertia(init, 1) if name == 'IM2'
                                   else 0.0)
     # Viscous: link + motor, split in the starting proportion (closest in relative terms).
@@ -641,7 +765,7 @@ def physical_values(base_fit, init, fixed, warnings, clamps=None):
     # Inertial: the smallest relative change that reproduces ZZ1R, ZZ2, MX1R, MX2.
     targets = [i for i, name in enumerate(('ZZ1R', 'ZZ2', 'MX1R', 'MX2')) if name in fitted]
     keys = [k for k in INERTIAL if k not in fixed]
-    if targets and keys:
+    if targets and keys and not friction_only:
         start = {k: _get(init, k) for k in INERTIAL}
         l1, l2 = init.link_lengths
         mp = init.payload_kg
@@ -679,9 +803,102 @@ def physical_values(base_fit, init, fixed, warnings, clamps=None):
 
 
 # --------------------------------------------------------------------------- step 3
+#: The joints' reversals alone give velocity scales further apart than this factor (and
+#: their intervals do not overlap): a warning that one scale for both does not describe the
+#: arm's friction.
+SCALE_DISAGREEMENT = 3.0
+
+
+def fit_scale(params, prep, base, fixed, options, warnings):
+    """Step 3: the Coulomb friction's velocity scale ``v_s`` (module docstring).
+
+    Parameters
+    ----------
+    params : ArmParams
+        Physical values after step 2.
+    prep : Prepared
+        The fit data, its Coulomb columns for ``params``' velocity scale.
+    base : BaseFit
+    fixed : set of str
+    options : FitOptions
+    warnings : list of str
+
+    Returns
+    -------
+    value : float [rad/s]
+        The value to write.
+    fit : VelocityScaleFit or None
+        None where the search did not run.
+    status : str
+    """
+    start = params.friction_velocity_scale
+    text = f'{VS}: kept at {start:.4g} rad/s'
+    if VS in fixed:
+        return start, None, 'kept (--fix)'
+    if not options.velocity_scale:
+        return start, None, 'not identified: kept'
+    joints = [j for j in (0, 1) if j not in base.still and f'FC{j + 1}' in base.identified
+              and base.estimate[BASE_NAMES.index(f'FC{j + 1}')] > 0.0]
+    if not joints:
+        warnings.append(f'{text}: no joint has its Coulomb friction identified, which the '
+                        'velocity scale shapes')
+        return start, None, 'not identified: kept'
+    bounds = (min_velocity_scale(params), options.velocity_scale_max)
+    if not bounds[0] < bounds[1]:
+        warnings.append(f'{text}: the plant integrates no velocity scale below '
+                        f'{options.velocity_scale_max:g} rad/s stably (integration_dt '
+                        f'{params.integration_dt:g} s)')
+        return start, None, 'not identified: kept'
+
+    def arm_at(value):
+        estimate = refit_base(prep.with_velocity_scale(value), base, options)
+        arm = physical_values(dataclasses.replace(base, estimate=estimate), params, fixed, [],
+                              friction_only=True)
+        return arm.replace(friction_velocity_scale=value)
+
+    rng = np.random.default_rng(options.seed + 1)
+    found = fit_velocity_scale(arm_at, prep, joints, start, bounds, options, rng)
+    if found is None:
+        warnings.append(f'{text}: fewer than {MIN_REVERSALS} reversals of a moving joint in '
+                        'the data, which the velocity scale shapes')
+        return start, None, 'not identified: kept'
+    lo, hi = found.interval
+    interval = f'95 % interval {lo:.3g}-{hi:.3g} rad/s'
+    if found.one_sided:
+        interval = (f'at most {hi:.3g} rad/s (95 %; down to {bounds[0]:.3g} rad/s, the '
+                    'smallest value the plant integrates stably, the data cannot tell '
+                    'sharper friction apart)')
+    # Determined: within a factor exp(velocity_scale_max_se) at one standard error, or
+    # sharper than the data resolve and so sharper than the starting value (below that
+    # scale the closed loop hardly changes, docs/identification.md).
+    if found.one_sided and not lo <= start <= hi:
+        found.status = f'identified (at most {hi:.3g} rad/s)'
+    elif found.se_log <= options.velocity_scale_max_se and not found.one_sided:
+        found.status = 'identified'
+    else:
+        found.status = 'not identified: kept'
+        found.written = start
+        warnings.append(f'{text}: not determined by the reversals (estimate '
+                        f'{found.estimate:.3g} rad/s, standard error of ln v_s '
+                        f'{found.se_log:.2g}, {interval})')
+    if len(found.per_joint) == 2:
+        (e0, lo0, hi0), (e1, lo1, hi1) = found.per_joint[0], found.per_joint[1]
+        # On the simulated arm, with one scale, the joints alone gave estimates up to a
+        # factor 1.8 apart, each interval (noise only) excluding the other's.
+        if (hi0 < lo1 or hi1 < lo0) and max(e0 / e1, e1 / e0) > SCALE_DISAGREEMENT:
+            names = base.joint_names
+            warnings.append(
+                f'{VS}: the reversals of the joints give different velocity scales '
+                f'({names[0]} {e0:.3g} rad/s, {lo0:.3g}-{hi0:.3g}; {names[1]} {e1:.3g} '
+                f'rad/s, {lo1:.3g}-{hi1:.3g}); the simulated arm has one for both, and the '
+                'value written fits them together (docs/identification.md, "Limits")')
+    return found.written, found, found.status
+
+
+# --------------------------------------------------------------------------- step 4
 @dataclass
 class ElasticFit:
-    """Result of step 3."""
+    """Result of step 4."""
 
     names: list
     start: np.ndarray
@@ -796,12 +1013,12 @@ def _detrend_basis(length, skip, degree):
 
 
 def fit_elastic(p, prep, fixed, base_fit, options, warnings, encoder_step, clamps=None):
-    """Step 3: the elastic terms by output error (module docstring).
+    """Step 4: the elastic terms by output error (module docstring).
 
     Parameters
     ----------
     p : ArmParams
-        Physical values after step 2 (the starting point).
+        Physical values after steps 2 and 3 (the starting point).
     prep : Prepared
     fixed : set of str
     base_fit : BaseFit
@@ -932,7 +1149,8 @@ class IdentificationResult:
     base : BaseFit
     elastic : ElasticFit or None
     status : dict of str to str
-        Per 'field[i]': what the value is (identified, set from a combination, kept).
+        Per 'field[i]' (and ``'friction_velocity_scale'``): what the value is (identified,
+        set from a combination, kept).
     warnings : list of str
     fixed : set of str
     options : FitOptions
@@ -940,6 +1158,8 @@ class IdentificationResult:
     fit_prepared, validation_prepared : Prepared or None
     clamps : list of Clamp
         Values moved into their range by more than round-off (each also a warning).
+    velocity_scale : VelocityScaleFit or None
+        Step 3, where it ran.
     """
 
     init: ArmParams
@@ -954,11 +1174,12 @@ class IdentificationResult:
     fit_prepared: Prepared | None = None
     validation_prepared: Prepared | None = None
     clamps: list = field(default_factory=list)
+    velocity_scale: VelocityScaleFit | None = None
 
 
-def _status_table(init, params, base, elastic, fixed):
+def _status_table(init, params, base, elastic, fixed, scale_status='not identified: kept'):
     """What each fittable value is, in words."""
-    status = {}
+    status = {VS: scale_status}
     fitted = base.identified
     for name in FITTABLE:
         for j in (0, 1):
@@ -994,7 +1215,7 @@ def _status_table(init, params, base, elastic, fixed):
 
 
 def identify(data, init, fixed=(), options=FitOptions(), validation=None, progress=None):
-    """Fit the arm file ``init`` to joint data (the three steps of the module docstring).
+    """Fit the arm file ``init`` to joint data (the four steps of the module docstring).
 
     Parameters
     ----------
@@ -1065,22 +1286,41 @@ def identify(data, init, fixed=(), options=FitOptions(), validation=None, progre
     start = base_parameters(init)
     fixed_base = {i for i, name in enumerate(BASE_NAMES)
                   if all(k in fixed for k in BASE_INGREDIENTS[name])}
-    base = fit_base(prep, start, fixed_base, options, warnings, init.joint_names)
+    # Steps 1 and 2 run again if step 3 moves the velocity scale: their warnings and clamps
+    # are those of the last run.
+    said = []
+    base = fit_base(prep, start, fixed_base, options, said, init.joint_names)
     timing['least_squares_s'] = time.perf_counter() - t0
 
     say('step 2: physical values')
     clamps = []
-    params = physical_values(base, init, fixed, warnings, clamps)
+    params = physical_values(base, init, fixed, said, clamps)
+
+    t0 = time.perf_counter()
+    say('step 3: velocity scale of the Coulomb friction (output error on the reversals)')
+    scale_warnings = []
+    value, scale, scale_status = fit_scale(params, prep, base, fixed, options, scale_warnings)
+    if value != init.friction_velocity_scale:
+        say(f'steps 1 and 2 again with friction_velocity_scale = {value:.4g} rad/s')
+        prep = prep.with_velocity_scale(value)
+        said, clamps = [], []
+        base = fit_base(prep, start, fixed_base, options, said, init.joint_names)
+        start_v = init.replace(friction_velocity_scale=value)
+        params = physical_values(base, start_v, fixed, said, clamps)
+    params = _with(params, {VS: value}, clamps,
+                   {VS: 'the minimum of the output error on the reversals'})
+    warnings += said + scale_warnings
+    timing['velocity_scale_s'] = time.perf_counter() - t0
 
     elastic = None
     if options.elastic:
         t0 = time.perf_counter()
-        say('step 3: elastic terms (output error)')
+        say('step 4: elastic terms (output error)')
         encoder = math.radians(init.encoder_resolution_deg)
         params, elastic = fit_elastic(params, prep, fixed, base, options, warnings, encoder,
                                       clamps)
         timing['output_error_s'] = time.perf_counter() - t0
-    status = _status_table(init, params, base, elastic, fixed)
+    status = _status_table(init, params, base, elastic, fixed, scale_status)
     warnings.extend(c.text(UNITS.get(c.name.partition('[')[0], '')) for c in clamps)
     return IdentificationResult(init, params, base, elastic, status, warnings, fixed, options,
-                                timing, prep, val_prep, clamps)
+                                timing, prep, val_prep, clamps, scale)

@@ -25,7 +25,7 @@ import yaml
 
 from aitsm_control.plant import ArmParams
 
-from .fit import FITTABLE, UNITS
+from .fit import FITTABLE, FITTABLE_SCALARS, UNITS, VS
 from .model import BASE_NAMES, BASE_TEXT, BASE_UNITS
 
 __all__ = ['IDENTIFIED_FILE', 'REPORT_FILE', 'write_outputs', 'params_file_text']
@@ -66,6 +66,8 @@ def params_file_text(params: ArmParams, status, header_lines=()):
             note = notes[0] if notes[0] == notes[1] else '; '.join(
                 f'[{j}] {n}' for j, n in enumerate(notes))
             comment = f'{note} [{UNITS[f.name]}]'
+        elif f.name in FITTABLE_SCALARS:
+            comment = f'{status.get(f.name, "")} [{UNITS[f.name]}]'
         else:
             comment = 'kept from the starting file'
         lines.append(f'    # {comment}')
@@ -104,7 +106,51 @@ def _physical_errors(result):
         for i, scalar in enumerate(el.names):
             if el.status[i] == 'identified':
                 out[scalar] = float(el.rel_se[i] * el.final[i])
+    vs = result.velocity_scale
+    if vs is not None and result.status.get(VS, '').startswith('identified') \
+            and math.isfinite(vs.se_log):
+        out[VS] = float(vs.se_log * vs.written)
     return out
+
+
+def _scale_section(result):
+    """The lines of the velocity scale's section."""
+    vs, names = result.velocity_scale, result.init.joint_names
+    lines = ['## Velocity scale of the Coulomb friction (output error on the reversals)', '']
+    if vs is None:
+        lines += [f'Not searched: `{VS}` is {result.status.get(VS, "kept")} '
+                  f'({result.params.friction_velocity_scale:.4g} rad/s; the warnings say '
+                  'why).', '']
+        return lines
+    lo, hi = vs.interval
+    rows = [['starting value', f'{vs.start:.4g} rad/s'],
+            ['estimate (the minimum of the profile)', f'{vs.estimate:.4g} rad/s'],
+            ['standard error of ln v_s', _fmt(vs.se_log, 3)
+             + (f' ({vs.se_log * vs.estimate:.2g} rad/s)' if math.isfinite(vs.se_log) else '')],
+            ['95 % interval', (f'at most {hi:.3g} rad/s (reaches the lower end of the search)'
+                               if vs.one_sided else f'{lo:.3g}-{hi:.3g} rad/s')],
+            ['range searched', f'{vs.bounds[0]:.3g}-{vs.bounds[1]:.3g} rad/s (the lower end: '
+                               'the smallest value the plant integrates stably)'],
+            ['written', f'{vs.written:.4g} rad/s ({vs.status})']]
+    for j, n in enumerate(names):
+        if vs.windows[j]:
+            est, jlo, jhi = vs.per_joint.get(j, (math.nan, math.nan, math.nan))
+            rows.append([f'{n}: {vs.windows[j]} reversals alone',
+                         f'{est:.3g} rad/s, 95 % {jlo:.3g}-{jhi:.3g}'])
+            rows.append([f'{n}: position residual RMS, starting value -> estimate',
+                         f'{_fmt(math.degrees(vs.residual_rms_start[j]), 3)} -> '
+                         f'{_fmt(math.degrees(vs.residual_rms_final[j]), 3)} deg'])
+    lines += _table(['', ''], rows)
+    lines += ['', f'{sum(vs.windows)} windows of {result.options.reversal_window_s:g} s centred '
+              'on the reversals, each joint compared where it reverses; no trend removed. '
+              f'Uncertainty: a bootstrap over the windows ({result.options.bootstrap} '
+              f'resamples); {vs.evaluations} evaluations.', '']
+    lines += ['| v_s [rad/s] | ' + ' | '.join(f'{v:.3g}' for v in vs.grid) + ' |',
+              '| --- | ' + ' | '.join('---' for _ in vs.grid) + ' |',
+              '| residual RMS [deg] | ' + ' | '.join(
+                  _fmt(math.degrees(math.sqrt(p / vs.samples)), 3) if math.isfinite(p) else '-'
+                  for p in vs.profile) + ' |', '']
+    return lines
 
 
 def render_report(result, sources, predictions, command=None, figures=()):
@@ -189,7 +235,7 @@ def render_report(result, sources, predictions, command=None, figures=()):
         for i, name in enumerate(el.names):
             rows.append([f'`{name}`', _fmt(el.start[i]), _fmt(el.estimate[i]),
                          _pct(el.rel_se[i]), _fmt(el.final[i]), el.status[i]])
-        lines += _table(['value', 'after step 2', 'free fit', 'relative standard error', 'written',
+        lines += _table(['value', 'after step 3', 'free fit', 'relative standard error', 'written',
                          'status'], rows)
         lines += ['', "Combinations the data determines (eigenvectors of the fit's covariance "
                   f'with a relative standard error up to {_pct(result.options.max_rel_se, 0)}'
@@ -209,6 +255,8 @@ def render_report(result, sources, predictions, command=None, figures=()):
                      'deg' if el.noise_floor else '')
                   + f'; {el.nfev} evaluations.', '']
 
+    lines += _scale_section(result)
+
     lines += ['## Physical values', '',
               'Only the combinations above are measured. Values marked "set from" are one '
               'consistent choice that reproduces them (the smallest relative change from the '
@@ -224,6 +272,11 @@ def render_report(result, sources, predictions, command=None, figures=()):
                          _pct(change) if a else '-',
                          _fmt(errors[scalar], 2) if scalar in errors else '-',
                          result.status[scalar]])
+    for name in FITTABLE_SCALARS:
+        a, b = getattr(init, name), getattr(params, name)
+        rows.append([f'`{name}`', UNITS[name], _fmt(a), _fmt(b),
+                     _pct(b / a - 1.0) if a else '-',
+                     _fmt(errors[name], 2) if name in errors else '-', result.status[name]])
     lines += _table(['value', 'unit', 'start', 'identified', 'change', 'standard error',
                      'status'], rows)
     lines += ['', 'Kept from the starting file: every other value (link lengths, gravity, '

@@ -84,13 +84,15 @@ def predict(p, prep, horizon_s=DEFAULT_HORIZON_S):
     ----------
     p : ArmParams
     prep : Prepared
-        Validation data (:func:`aitsm_control.identification.fit.prepare_segments`).
+        Validation data (:func:`aitsm_control.identification.fit.prepare_segments`); its
+        Coulomb columns are rebuilt for the file's velocity scale.
     horizon_s : float [s]
 
     Returns
     -------
     Prediction
     """
+    prep = prep.with_velocity_scale(p.friction_velocity_scale)
     rows = np.flatnonzero(prep.interior)
     measured = prep.tau_f[rows]
     predicted = prep.y_f[rows] @ base_parameters(p) + known_torque(p, rows.size)
