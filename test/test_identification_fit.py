@@ -83,6 +83,18 @@ def TRUE_VALUE(scalar):
     return getattr(TRUE, scalar[:-3])[int(scalar[-2])]
 
 
+def test_the_friction_velocity_scale_is_found_again(outcome):
+    # The arm's is the shipped 0.01 rad/s: found within 10 % (0.0094 measured), with its
+    # standard error from the bootstrap over the reversal windows.
+    result = outcome['result']
+    vs = result.velocity_scale
+    assert result.status['friction_velocity_scale'] == 'identified'
+    assert result.params.friction_velocity_scale == pytest.approx(0.01, rel=0.1)
+    assert not vs.one_sided and vs.interval[0] < vs.estimate < vs.interval[1]
+    assert 0.05 < vs.se_log < 0.5
+    assert vs.windows[0] > 50 and vs.windows[1] > 50
+
+
 def test_values_the_data_cannot_support_are_not_reported_as_measured(outcome):
     result = outcome['result']
     status, params = result.status, result.params
@@ -148,6 +160,7 @@ def test_fix_keeps_values_and_the_rest_still_reproduces_the_combinations(outcome
             '--no-elastic', '--no-plots', '--out', str(tmp_path / 'fixed')]
     fixed = run(build_parser().parse_args(argv), argv)
     result = fixed['result']
+    assert load_simulator_params(fixed['written']['params']) == result.params
     assert fixed['data'].n_samples == 2 * outcome['data'].n_samples
     assert result.params.link_masses == SHIPPED.link_masses
     assert result.params.motor_inertia[1] == SHIPPED.motor_inertia[1]

@@ -279,8 +279,8 @@ def fit_velocity_scale(arm_at, prep, joints, start, bounds, options, rng):
                                    method='bounded',
                                    options={'xatol': options.velocity_scale_xatol})
     best = float(sol.x) if sol.fun <= profile[i] else float(x[i])
-    # The bootstrap interpolates between every value evaluated: the refinement's cluster
-    # the minimum.
+    # The bootstrap interpolates between every value evaluated: the refinement's values lie
+    # close round the minimum.
     xs = np.array(sorted(seen))
     table_all = np.column_stack([seen[v] for v in xs])
     boot = _bootstrap(xs, table_all, options.bootstrap, rng)

@@ -225,6 +225,8 @@ def render_report(result, sources, predictions, command=None, figures=()):
               + f'; {base.samples} samples; condition number of the scaled regressor '
               f'{base.condition:.3g}.', '']
 
+    lines += _scale_section(result)
+
     el = result.elastic
     lines += ['## Elastic terms (output error)', '']
     if el is None:
@@ -254,8 +256,6 @@ def render_report(result, sources, predictions, command=None, figures=()):
                   + (f'; the encoder alone accounts for {_fmt(math.degrees(el.noise_floor), 3)} '
                      'deg' if el.noise_floor else '')
                   + f'; {el.nfev} evaluations.', '']
-
-    lines += _scale_section(result)
 
     lines += ['## Physical values', '',
               'Only the combinations above are measured. Values marked "set from" are one '
