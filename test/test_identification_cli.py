@@ -174,9 +174,18 @@ def test_an_excitation_through_the_nodes_and_the_trajectory_interface(tmp_path, 
     bag = out / 'bags' / 'excitation_aitsm'
     assert (out / 'excitation_points.yaml').is_file()
     assert main([str(bag), '--out', str(tmp_path / 'id'), '--no-plots']) == 0
+    # The file loads, whatever values the fit clamped (a link viscous friction of
+    # -5.55e-17 N m s/rad made the simulator refuse it once).
     found = load_simulator_params(tmp_path / 'id' / 'simulator_identified.yaml')
     shipped = load_simulator_params(find_config_file('simulator.yaml'))
+    # What does not change from run to run: the fit's quality against the arm. Measured in
+    # 7 runs (load average 0.4-14, goto's points arriving 0.4-6.1 s into the run): the
+    # same fit each time, the arm resting until the points come; the base parameters
+    # within 1.25 % of the shipped arm's (FV1 the farthest), the velocity scale 0.0116
+    # rad/s (0.01 shipped, 95 % interval 0.0069-0.0169).
     np.testing.assert_allclose(base_parameters(found), base_parameters(shipped), rtol=0.02)
+    assert shipped.friction_velocity_scale / 1.5 < found.friction_velocity_scale \
+        < 1.5 * shipped.friction_velocity_scale
     assert 'of rest at the start' in (tmp_path / 'id' / 'report.md').read_text()
 
 
