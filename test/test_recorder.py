@@ -615,6 +615,71 @@ def test_messages_a_shallow_publisher_drops_are_counted_and_fail_the_run(
     node.destroy_node()
 
 
+@pytest.mark.slow
+def test_in_batches_five_seconds_on_three_topics_lose_nothing_and_keep_the_order(
+    tmp_path, ros_context, start_recorder
+):
+    # take_period_s: the recorder sleeps between batches (what trial --mode lockstep sets);
+    # every message must still be written, in order, and the summary must agree.
+    bag_dir = tmp_path / 'batched'
+    recorder = start_recorder(bag_dir, '--ros-args', '-p', 'take_period_s:=0.02',
+                              '-p', 'executor:=events')
+    node = Node('trial_test_source', context=ros_context)
+    streams = [
+        (node.create_publisher(JointState, 'joint_states', DEEP_RELIABLE), joint_state),
+        (node.create_publisher(JointState, 'joint_commands', DEEP_RELIABLE), joint_state),
+        (node.create_publisher(Float64MultiArray, 'controller/state', DEEP_RELIABLE), state_array),
+    ]
+    publishers = [p for p, _ in streams]
+    wait_for_subscribers(publishers, recorder)
+    count = 5000
+    cpu_before = _process_cpu_seconds(recorder.process.pid)
+    publish_paced(streams, count)
+    wait_acked(publishers)
+    cpu = _process_cpu_seconds(recorder.process.pid) - cpu_before
+    assert recorder.stop() == 0, recorder.output
+    print(f'\nin batches: recorder CPU {1e6 * cpu / (3 * count):.0f} us/msg')
+    counts = recorder.summary_counts()
+    for topic, factory in [('/joint_states', joint_state), ('/joint_commands', joint_state),
+                           ('/controller/state', state_array)]:
+        assert counts[topic] == (count, count), topic
+        recorded = raw_messages(bag_dir, topic)
+        assert_decodes_to(recorded, [factory(i) for i in range(count)])
+        stamps = [t for t, _ in recorded]
+        assert stamps == sorted(stamps)
+    node.destroy_node()
+
+
+def test_the_writer_writes_batches_and_single_messages_in_queue_order(tmp_path):
+    from aitsm_control.recording.bag_writer import BagWriterThread
+    from aitsm_control.recording.message_types import message_definition
+
+    class Log:
+        def error(self, text):
+            raise AssertionError(text)
+
+    writer = BagWriterThread(tmp_path / 'b', Log())
+    writer.start()
+    msgdef, rihs01 = message_definition('std_msgs/msg/Float64MultiArray')
+    index = writer.add_topic('/a', 'std_msgs/msg/Float64MultiArray', msgdef, rihs01, [])
+    store = get_typestore(Stores.ROS2_JAZZY)
+    types = store.types
+    messages = [bytes(store.serialize_cdr(types['std_msgs/msg/Float64MultiArray'](
+        layout=types['std_msgs/msg/MultiArrayLayout'](dim=[], data_offset=0),
+        data=np.array([float(i)])), 'std_msgs/msg/Float64MultiArray')) for i in range(7)]
+    writer.put((index, 0, messages[0]))
+    writer.put_batch([(index, i, messages[i]) for i in range(1, 5)])
+    writer.put_batch([])
+    writer.put((index, 5, messages[5]))
+    writer.put_batch([(index, 6, messages[6])])
+    writer.stop()
+    assert writer.closed and writer.error is None and writer.written == [7]
+    assert writer.peak_backlog >= 4
+    with bag_io.open_bag(tmp_path / 'b') as bag:
+        assert [(t, m.data.tolist()) for t, m in bag.messages('/a')] == [
+            (i, [float(i)]) for i in range(7)]
+
+
 def _process_cpu_seconds(pid):
     fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
@@ -635,6 +700,7 @@ def test_parameters_are_checked_with_the_rule():
         ({'topics': ['a', '']}, "parameter 'topics' = ['a', ''] is out of range"),
         ({'drain_max_s': -1.0}, "parameter 'drain_max_s' = -1.0 is out of range: must be >= 0"),
         ({'executor': 'multi'}, "parameter 'executor' = 'multi': expected one of events, single"),
+        ({'take_period_s': -0.1}, "parameter 'take_period_s' = -0.1 is out of range"),
     ]:
         with pytest.raises(ValueError) as info:
             recorder_parameters.check_parameters({**values, **change})

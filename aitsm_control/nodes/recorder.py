@@ -85,6 +85,8 @@ EXIT_FAILURE = 1
 EXIT_USAGE = 2
 
 DISCOVERY_PERIOD_S = 0.25
+#: Longest stretch of taking messages in one batch (``take_period_s``) [s].
+TAKE_MAX_S = 0.5
 #: Minimum interval between two lost-message reports [s].
 LOSS_WARN_THROTTLE_S = 1.0
 
@@ -227,6 +229,11 @@ class Recorder(Node):
 
         self._drain_max_s = values['drain_max_s']
         self._drain_idle_s = values['drain_idle_s']
+        #: Read by main(): take messages in batches this often [s] (0 = as they arrive).
+        self.take_period_s = values['take_period_s']
+        # In batches the callbacks only append here, and one put hands the whole batch to
+        # the writer thread: one wake-up of it per batch instead of one per message.
+        self._pending = [] if self.take_period_s > 0 else None
         #: Read by main(): which executor spins the recorder.
         self.executor_kind = values['executor']
         if self.executor_kind == 'events':
@@ -336,8 +343,9 @@ class Recorder(Node):
             return self.create_subscription(message_class, recorded.name, callback, qos, raw=True)
 
     def _message_callback(self, recorded):
-        # The hot path at 1 kHz per topic: one clock read, one queue put, one increment.
-        put = self._writer.put
+        # The hot path at 1 kHz per topic: one clock read, one queue put (or list append,
+        # in batches), one increment.
+        put = self._writer.put if self._pending is None else self._pending.append
         now = self.get_clock().now
         index = recorded.index
         snapshots = self._snapshots
@@ -385,8 +393,31 @@ class Recorder(Node):
         self._discovery_timer.cancel()
         if rclpy.ok(context=self.context) and self._writer.error is None:
             self._drain(executor)
+        self._flush_pending()
         self._writer.stop()
         return self._summarize()
+
+    def take_ready(self, executor):
+        """Take every message delivered so far, then hand them to the writer at once.
+
+        Spins ``executor.spin_once(0)`` until two spins in a row took no message (a spin
+        may serve a timer or a service answer instead), at most :data:`TAKE_MAX_S`.
+        """
+        start = time.monotonic()
+        count, empty = self._received_total(), 0
+        while empty < 2 and time.monotonic() - start < TAKE_MAX_S:
+            executor.spin_once(timeout_sec=0.0)
+            if (new_count := self._received_total()) != count:
+                count, empty = new_count, 0
+            else:
+                empty += 1
+        self._flush_pending()
+
+    def _flush_pending(self):
+        if self._pending:
+            batch = self._pending[:]
+            self._pending.clear()   # the callbacks hold this list's append
+            self._writer.put_batch(batch)
 
     def _received_total(self):
         return sum(recorded.received for recorded in self._topics.values())
@@ -405,6 +436,7 @@ class Recorder(Node):
                 count, empty = new_count, 0
             else:
                 empty += 1
+            self._flush_pending()
 
     def _summarize(self):
         logger = self.get_logger()
@@ -494,7 +526,11 @@ def main(args=None):
     exit_code = EXIT_FAILURE
     try:
         while not stop.requested and not recorder.failed:
-            executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
+            if recorder.take_period_s > 0:
+                time.sleep(recorder.take_period_s)
+                recorder.take_ready(executor)
+            else:
+                executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

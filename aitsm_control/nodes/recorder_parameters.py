@@ -46,6 +46,11 @@ RECORDER_PARAMS = (
     ParamSpec('drain_idle_s', SCALAR, 's', '... and stop once none came for this long '
               '(counted in spins that took nothing, so a descheduled process does not stop '
               'early).', lower=0.0, lower_open=True, default=DRAIN_IDLE_S, read_only=True),
+    ParamSpec('take_period_s', SCALAR, 's', 'Take delivered messages in batches this often: '
+              'the recorder sleeps between batches instead of waking for every message '
+              '(each wake-up costs it a thread switch or two), and receive times lag by up '
+              'to this much; 0 = take each message as it arrives, as ros2 bag record does.',
+              lower=0.0, upper=1.0, default=0.0, read_only=True),
     executor_param('single', note="the recorder's default, with which the middleware's "
                    'lost-message reports are armed; events takes less CPU and has none '
                    '(docs/recording.md)'),

@@ -182,6 +182,13 @@ class BagWriterThread(threading.Thread):
         self._queue.put(('add', index, topic, msgtype, msgdef, rihs01, qos_profiles))
         return index
 
+    def put_batch(self, items):
+        """Queue a list of ``(topic index, receive time, bytes)`` items, written in order.
+
+        One queue operation, so the writer wakes once for all of them.
+        """
+        self._queue.put(items)
+
     def stop(self):
         """Write what is queued, close the bag and wait for it."""
         self._queue.put(None)
@@ -196,11 +203,18 @@ class BagWriterThread(threading.Thread):
         since_check = SPACE_CHECK_BYTES  # look at the free space before the first write
         while (item := get()) is not None:
             items += 1
-            if items % 256 == 0:
-                # How far writing lags behind reception; sampled, as qsize is not free.
-                self.peak_backlog = max(self.peak_backlog, qsize())
-            if len(item) == 3:
-                index, timestamp, data = item
+            if type(item) is list:   # a batch (put_batch): its length is the backlog
+                self.peak_backlog = max(self.peak_backlog, len(item) + qsize())
+                batch = item
+            else:
+                if items % 256 == 0:
+                    # How far writing lags behind reception; sampled, as qsize is not free.
+                    self.peak_backlog = max(self.peak_backlog, qsize())
+                if len(item) != 3:
+                    self._add_connection(*item[1:])
+                    continue
+                batch = (item,)
+            for index, timestamp, data in batch:
                 since_check += len(data)
                 if self.error is None and since_check >= SPACE_CHECK_BYTES:
                     since_check = 0
@@ -211,8 +225,6 @@ class BagWriterThread(threading.Thread):
                         written[index] += 1
                     except Exception as exc:  # any failure must be reported, not kill the thread
                         self._fail('writing a message', exc)
-            else:
-                self._add_connection(*item[1:])
         self._close()
 
     def _add_connection(self, index, topic, msgtype, msgdef, rihs01, qos_profiles):
