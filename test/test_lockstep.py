@@ -211,6 +211,31 @@ def test_two_lockstep_runs_are_identical(twin_runs):
 
 
 @pytest.mark.slow
+def test_lockstep_bags_hold_every_joint_state_and_command(twin_runs):
+    # As a robot's bag: joint_states at the control rate for the whole run, one per step,
+    # stamped k ms, and the controller's command for each, stamped like its sample (plus
+    # the zero command it sends when it is stopped, stamped later).
+    (run, _), _ = twin_runs
+    steps = run.meta['lockstep']['steps']
+    assert steps == 4000
+    ns = run.meta['namespace']
+    with bag_io.open_bag(run.meta['bag']) as bag:
+        topics = bag.topics
+        assert topics[ns + 'joint_states'].message_count == steps
+        stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
+                  for _, m in bag.messages(ns + 'joint_states')]
+        commands = [(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, m.effort.tolist())
+                    for _, m in bag.messages(ns + 'joint_commands')]
+    assert stamps == [k * 1_000_000 for k in range(steps)]
+    assert len(commands) in (steps, steps + 1)
+    assert [stamp for stamp, _ in commands[:steps]] == stamps
+    if len(commands) > steps:
+        assert commands[-1][0] > stamps[-1] and commands[-1][1] == [0.0, 0.0]
+    # the command of each step is the torque controller/state reports for it
+    assert np.array_equal(np.array([e for _, e in commands[:steps]]), run.series['tau'])
+
+
+@pytest.mark.slow
 def test_realtime_run_of_scenario_one_reports_its_timing(tmp_path, capsys):
     out = tmp_path / 'rt'
     code = trial_main(['--mode', 'realtime', '--out', str(out), '--scenario', 'one',

@@ -412,6 +412,9 @@ def test_full_disk_out_exits_2(tmpfs, capsys):
     out = tmpfs('size=64k')
     err = _bad_out(out / 'trial', capsys)
     assert f'--out {out}/trial: 0.1 MiB free, the outputs need about 16 MiB' in err
-    # The node modes also need room for their bags: 1 MiB per simulated second (40 s).
+    # The node modes also need room for their bags: 1.5 MiB per simulated second (40 s)
+    # with joint_states and joint_commands (the default), 1 MiB without.
     err = _bad_out(out / 'trial', capsys, '--mode', 'lockstep')
+    assert 'the outputs need about 76 MiB' in err
+    err = _bad_out(out / 'trial', capsys, '--mode', 'lockstep', '--record', 'state')
     assert 'the outputs need about 56 MiB' in err

@@ -80,9 +80,10 @@ DEFAULT_CONFIG_FILES = {'aitsm': 'aitsm.yaml', 'itsm': 'itsm.yaml', 'simulator':
 #: Room the outputs need besides bags [bytes]: results.json, report.md and the figures
 #: take about 2 MB for the whole matrix.
 OUTPUT_BYTES = 16 * 2**20
-#: Bag bytes per simulated second of one run, by --record (the lockstep matrix records
-#: 310 MB of controller/state for 520 s; 'all' records about three times as much).
-BAG_BYTES_PER_S = {'state': 2**20, 'all': 3 * 2**20}
+#: Bag bytes per simulated second of one run, by --record, with a margin (the lockstep
+#: matrix records 310 MB of controller/state for 520 s; joint_states and joint_commands add
+#: about half as much again).
+BAG_BYTES_PER_S = {'state': 2**20, 'all': 2**20 + 2**19}
 
 
 def check_output_dir(path, needed_bytes):
@@ -239,12 +240,12 @@ def build_parser():
                         help='runs at the same time (default: offline the CPU count, '
                              f'{default_jobs()} here; realtime 1, since runs in parallel '
                              "disturb each other's timing)")
-    parser.add_argument('--record', choices=('state', 'all'), default=None,
+    parser.add_argument('--record', choices=('all', 'state'), default='all',
                         help='lockstep, realtime: what each bag holds besides parameters and '
-                             'diagnostics: state = controller/state (everything the report '
-                             'reads), all = also joint_states and joint_commands (three times '
-                             "the recorder's work per tick). Default: state in lockstep, all "
-                             'in realtime')
+                             'diagnostics: all (default) = joint_states, joint_commands and '
+                             "controller/state, as a robot's bag would; state = "
+                             'controller/state only (smaller bags, a little less of the '
+                             "recorder's work per tick)")
     parser.add_argument('--no-plots', action='store_true', help='skip the PNG figures')
     # Short runs for tests: replaces the period of every selected run (not a paper run).
     parser.add_argument('--run-period', type=float, default=None, help=argparse.SUPPRESS)
@@ -380,8 +381,7 @@ def main(argv=None):
     if args.excitation:  # its joint_states bag: 160 kB per simulated second
         needed += 2**18 * sum(s.duration_s for s in specs if s.scenario == EXCITATION_SCENARIO)
     if args.mode != 'offline':
-        record = args.record or ('state' if args.mode == 'lockstep' else 'all')
-        needed += BAG_BYTES_PER_S[record] * total_s
+        needed += BAG_BYTES_PER_S[args.record] * total_s
     problem = check_output_dir(args.out, needed)
     if problem:
         parser.error(problem)
@@ -401,12 +401,11 @@ def main(argv=None):
                 run_matrix_nodes,
             )
 
-            record = args.record or ('state' if args.mode == 'lockstep' else 'all')
             matrix = [s for s in specs if s.scenario != EXCITATION_SCENARIO]
             records = run_matrix_nodes(
                 matrix, args.mode, paths['simulator'], {k: paths[k] for k in kinds}, args.out,
                 arm_params.control_dt, jobs=jobs, on_done=on_done, on_progress=on_progress,
-                topics=STATE_RECORD_TOPICS if record == 'state' else TRIAL_RECORD_TOPICS
+                topics=STATE_RECORD_TOPICS if args.record == 'state' else TRIAL_RECORD_TOPICS
             ) if matrix else []
         if args.excitation:
             from aitsm_control.identification import trial_runs

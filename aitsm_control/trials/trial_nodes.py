@@ -65,9 +65,19 @@ LOCKSTEP_MIN_STEPS_PER_S = 50.0
 REALTIME_MARGIN_S = 0.5
 #: How long the recorder may take to write what it was delivered [s].
 RECORDER_DRAIN_MAX_S = 120.0
-#: The controller runs on the simulator's /clock in lockstep (its reference time comes from
-#: the JointState stamps either way, see ``trigger: state``).
-LOCKSTEP_SIM_TIME = True
+#: How often the recorder takes what was delivered, in lockstep [s] (``take_period_s``).
+RECORDER_TAKE_PERIOD_S = 0.02
+#: Whether the controller runs on the simulator's /clock in lockstep. Its reference time
+#: comes from the JointState stamps either way (``trigger: state``), so the numbers are the
+#: same; on /clock it takes one more message per step (a wake-up and a callback: about
+#: 0.09 ms of its 0.6 ms of CPU per step). Off, its joint_states watchdog runs on the
+#: steady clock, with LOCKSTEP_STATE_TIMEOUT_S.
+LOCKSTEP_SIM_TIME = False
+#: The controller's ``state_timeout`` in lockstep on the steady clock [s]: its largest value,
+#: twice LOCKSTEP_TIMEOUT_S, so that a stall of the machine that trips it has already cost
+#: the simulator a missed command (counted and reported) rather than restarting the law
+#: unseen. At the default 10 ms every stall of a loaded machine would restart the law.
+LOCKSTEP_STATE_TIMEOUT_S = 10.0
 #: Fast DDS profile of the three processes (unless the environment names one): reliable
 #: writers send a heartbeat every 50 ms instead of every 3 s. A sample a reader could not take
 #: (a starved process) is resent after the next heartbeat, and waiting for every reader's
@@ -138,6 +148,8 @@ def node_arguments(spec, mode, namespace, sim_params, controller_params, bag_dir
                 '-p', f'lockstep_timeout_s:={LOCKSTEP_TIMEOUT_S!r}']
         ctl += ['-p', 'trigger:=state', '-p', f'use_sim_time:={str(LOCKSTEP_SIM_TIME).lower()}',
                 '-p', f'qos_overrides.{ns}/joint_states.subscription.reliability:=reliable']
+        if not LOCKSTEP_SIM_TIME:
+            ctl += ['-p', f'state_timeout:={LOCKSTEP_STATE_TIMEOUT_S!r}']
     topics = '[' + ', '.join(topics) + ']'
     # The recorder is stopped last, when nothing is published any more: it may take all the
     # time it needs to write what it holds (it may have fallen behind).
@@ -147,6 +159,11 @@ def node_arguments(spec, mode, namespace, sim_params, controller_params, bag_dir
         # A third of the CPU per message; it reports no loss before reception, but a
         # lockstep bag is checked tick by tick (_check_against_spec).
         rec += ['-p', 'executor:=events']
+        # In batches: the recorder sleeps between them instead of waking for each of the
+        # three messages of a step (each wake-up is a thread switch or two; they were most
+        # of its CPU). Nothing waits for it in lockstep, and the bag's receive times are
+        # wall times of no use here anyway.
+        rec += ['-p', f'take_period_s:={RECORDER_TAKE_PERIOD_S!r}']
     return {
         'simulator': ('aitsm_control.nodes.simulator', sim, ()),
         'controller': ('aitsm_control.nodes.controller', ctl, ()),
@@ -271,7 +288,7 @@ def run_through_nodes(spec, mode, sim_params, controller_params, bag_dir, log_di
                            f'ends:\n{recorder.tail()}')
     record = run_from_bag(bag_dir, scenario=spec.scenario, name=spec.name)
     meta = record.meta
-    _check_against_spec(record, spec, mode, n_ticks)
+    _check_against_spec(record, spec, mode, n_ticks, topics)
     meta.update({
         'mode': mode,
         'domain_id': domain_id,
@@ -285,7 +302,7 @@ def run_through_nodes(spec, mode, sim_params, controller_params, bag_dir, log_di
     return record
 
 
-def _check_against_spec(record, spec, mode, n_ticks):
+def _check_against_spec(record, spec, mode, n_ticks, topics=()):
     """The bag must describe the run that was asked for (else the wiring is wrong)."""
     m = record.meta
     problems = []
@@ -305,12 +322,18 @@ def _check_against_spec(record, spec, mode, n_ticks):
         if counters.get('finished') != 'true' or counters.get('steps') != n_ticks:
             problems.append(f"the simulator's final lockstep counters are not in the bag "
                             f'(last: {counters or None})')
+        # One joint_states per step, one command per step, and the controller's zero
+        # command when it is stopped (if it got to publish it): nothing lost, nothing more.
         ns = m['namespace']
-        for topic, summary in bag_io.list_topics(m['bag']).items():
-            if topic in (ns + 'joint_states', ns + 'joint_commands') and \
-                    summary.message_count < n_ticks:
-                problems.append(f'{topic}: {summary.message_count} messages, expected '
-                                f'{n_ticks}')
+        listed = bag_io.list_topics(m['bag'])
+        for name, allowed in (('joint_states', (n_ticks,)),
+                              ('joint_commands', (n_ticks, n_ticks + 1))):
+            if name not in topics:
+                continue
+            count = listed[ns + name].message_count if ns + name in listed else 0
+            if count not in allowed:
+                problems.append(f'{ns}{name}: {count} messages, expected '
+                                + ' or '.join(map(str, allowed)))
     if problems:
         raise NodeRunError(f'bag {m["bag"]} does not match run {spec.name}: '
                            + '; '.join(problems))
