@@ -5,9 +5,13 @@ What a bag must hold, in any namespace: ``sensor_msgs/msg/JointState`` on a topi
 ``effort`` [N m] for the arm's joints, by name. The effort of a message is the torque
 applied during the sample period that ends at its stamp, as the driver contract says and
 the simulator does; so the torque that moves the arm from sample k to sample k+1 is the
-effort of message k+1. A bag with the controller's ``controller/state`` and no
-``joint_states`` (what ``trial --mode lockstep`` records by default) works too: its ``q``
+effort of message k+1. That is all identification needs: a bag of ``joint_states`` alone, as
+``ros2 bag record joint_states`` makes on a robot, or one of ``trial``'s bags (which record
+``joint_states`` beside the controller's topics). A bag with the controller's
+``controller/state`` and no ``joint_states`` (``trial --record state``) works too: its ``q``
 row is the measured position and its ``tau`` row the command, applied from that tick on.
+The messages are cut out of their serialized bytes
+(:class:`aitsm_control.recording.joint_state_cdr.JointStateDecoder`), not decoded one by one.
 
 Samples are taken by their ``header.stamp`` (the driver's clock), not the bag's receive
 time. What is dropped, and counted: samples with a non-finite value of a used joint,
@@ -33,6 +37,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 
 from aitsm_control.control.state_layout import decode_state
 from aitsm_control.recording import bag_io
+from aitsm_control.recording.joint_state_cdr import JointStateDecoder
 from aitsm_control.recording.message_types import JAZZY_TYPESTORE as _STORE
 
 __all__ = [
@@ -198,8 +203,10 @@ def _read_joint_states(bag, path, topic, joint_names):
     dropped = {'no_joints': 0, 'empty_velocity': 0, 'empty_effort': 0, 'non_finite': 0}
     seen_names, index, last_names = None, None, []
     n = len(joint_names)
-    for _, msg in bag.messages(topic):
-        names = list(msg.name)
+    decoder = JointStateDecoder(bag.deserialize)
+    for _, raw in bag.raw_messages(topic):
+        stamp_ns, names, position, velocity, effort = decoder.decode(raw)
+        names = list(names)
         if names != seen_names:
             seen_names = names
             lookup = {name: i for i, name in enumerate(names)}
@@ -209,14 +216,14 @@ def _read_joint_states(bag, path, topic, joint_names):
             dropped['no_joints'] += 1
             last_names = names
             continue
-        p, v, e = (np.asarray(x, dtype=float) for x in (msg.position, msg.velocity, msg.effort))
+        p, v, e = position, velocity, effort
         if v.shape[0] != len(names):
             dropped['empty_velocity'] += 1
             continue
         if e.shape[0] != len(names) or p.shape[0] != len(names):
             dropped['empty_effort'] += 1
             continue
-        stamps.append(int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec))
+        stamps.append(stamp_ns)
         pos.append(p[index])
         vel.append(v[index])
         eff.append(e[index])

@@ -3,14 +3,17 @@
 Usage::
 
     report BAG_OR_DIR... [--out DIR] [--controller KIND] [--period T] [--payload KG]
-           [--scenario NAME] [--namespace NS] [--no-plots]
+           [--amplitude DEG[,DEG]] [--offset DEG[,DEG]] [--scenario NAME]
+           [--namespace NS] [--no-plots]
 
 Each argument is a rosbag2 bag (a directory with ``metadata.yaml``) or a directory holding
 bags (searched recursively, e.g. ``trial --mode lockstep``'s ``DIR/bags``). Every bag is one
 run, read with :func:`aitsm_control.trials.bag_runs.run_from_bag`: the controller's
 ``controller/state`` gives the series, the recorded parameters the law
 (``controller_type``), the period (``reference_period``) and, from the simulator's recorded
-parameters, the payload. The flags replace what a bag says, for every bag given (a robot's
+parameters, the payload. A bag without ``controller/state`` is read from ``joint_states`` and
+``joint_commands`` (or ``controller/commands``), the reference computed from the period,
+amplitude and offset. The flags replace what a bag says, for every bag given (a robot's
 payload, a bag recorded without parameters).
 
 Prints the paper's tables (RMSE and MAXE per joint, Controller 2 vs the proposed law, the
@@ -31,6 +34,7 @@ Examples
 """
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -64,6 +68,18 @@ def find_bags(paths):
     return list(dict.fromkeys(bags))
 
 
+def _degrees(text):
+    """One value or two, comma-separated, each finite [deg]."""
+    try:
+        values = [float(v) for v in text.split(',')]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'not a number or a pair of numbers: {text!r}') \
+            from None
+    if len(values) not in (1, 2) or not all(math.isfinite(v) for v in values):
+        raise argparse.ArgumentTypeError(f'{text!r}: one or two finite values (deg)')
+    return values * (3 - len(values)) if len(values) == 1 else values
+
+
 def build_parser():
     """The argument parser of ``report``."""
     parser = argparse.ArgumentParser(
@@ -84,6 +100,11 @@ def build_parser():
                              'payload_kg, else 0)')
     parser.add_argument('--scenario', help="scenario name (default: 'two' with a payload, "
                                            "else 'one')")
+    parser.add_argument('--amplitude', type=_degrees, metavar='DEG[,DEG]',
+                        help='reference amplitude per joint [deg], for a bag of joint_states '
+                             'and commands without recorded parameters (default 30)')
+    parser.add_argument('--offset', type=_degrees, metavar='DEG[,DEG]',
+                        help='reference offset per joint [deg], likewise (default 0)')
     parser.add_argument('--namespace', metavar='NS',
                         help="the controller's namespace, if a bag holds several")
     parser.add_argument('--no-plots', action='store_true', help='skip the PNG figures')
@@ -103,7 +124,8 @@ def main(argv=None):
         for bag in find_bags(args.paths):
             records.append(run_from_bag(bag, controller=args.controller, period_s=args.period,
                                         payload_kg=args.payload, scenario=args.scenario,
-                                        namespace=args.namespace))
+                                        namespace=args.namespace, amplitude_deg=args.amplitude,
+                                        offset_deg=args.offset))
     except (BagRunError, bag_io.BagError) as exc:
         print(f'{parser.prog}: error: {exc}', file=sys.stderr)
         return 2
