@@ -677,27 +677,38 @@ def test_a_reported_effort_at_the_clip_is_not_the_seed(tmp_path, domain, effort)
         np.testing.assert_array_equal(first['w_hat'][0], 0.0)
         assert np.all(np.abs(first['tau'][:10]) < 0.1 * LIMIT), first['tau'][:10]
 
-        # A recovery seeds from the reported effort too.
+        # A recovery resumes from the last healthy command: the reported effort is not
+        # taken again (the drive applied the loop's commands meanwhile).
         fake.paused = True
         mono_pause = time.monotonic()
         time.sleep(2 * STATE_TIMEOUT)
         fake.paused = False
         deadline = time.monotonic() + 10.0 + 2 * STATE_TIMEOUT
-        while arm.log().count(seed_line) < 2 and time.monotonic() < deadline:
+
+        def back():
+            r = arm.listener.rows(since=mono_pause)
+            tripped = np.flatnonzero(r['fault'] == safety.FAULT_STATE_TIMEOUT)
+            return tripped.size and len(r) >= int(tripped[-1]) + 12
+
+        while not back() and time.monotonic() < deadline:
             time.sleep(0.01)
-        assert arm.log().count(seed_line) == 2, arm.log()[-3000:]
-        time.sleep(0.3)
         rows = arm.listener.rows(since=mono_pause)
         tripped = np.flatnonzero(rows['fault'] == safety.FAULT_STATE_TIMEOUT)
         assert tripped.size, fault_sequence(rows)
         restart = int(tripped[-1]) + 1
         assert restart + 10 <= len(rows), fault_sequence(rows)
-        assert rows['t'][restart] < 0.05                # the law restarted ...
-        np.testing.assert_array_equal(rows['w_hat'][restart], 0.0)    # ... from zero
-        assert np.all(np.abs(rows['tau'][restart:restart + 10]) < 0.1 * LIMIT), \
-            rows['tau'][restart:restart + 10]
-        print(f'\nABUSE 6 first effort {effort:g}: seed refused at the start and at the '
-              f'recovery; first command {first["tau"][0].round(4).tolist()} N m, max |tau| '
+        assert np.all(rows['fault'][restart:restart + 10] == safety.FAULT_NONE)
+        assert arm.log().count(seed_line) == 1, arm.log()[-3000:]
+        # The first fault tick held the last healthy command; the law resumed from it.
+        np.testing.assert_array_equal(rows['w_hat'][restart], rows['tau'][tripped[0]])
+        # Bumpless: the first commands after it stay near that command, far from the clip.
+        held = rows['tau'][tripped[0]]
+        assert np.all(np.abs(rows['tau'][restart:restart + 10] - held) < 1.0), \
+            (held, rows['tau'][restart:restart + 10])
+        assert np.all(np.abs(rows['tau'][restart:restart + 10]) < 0.5 * LIMIT)
+        print(f'\nABUSE 6 first effort {effort:g}: seed refused at the start, the recovery '
+              'from the last healthy command; first command '
+              f'{first["tau"][0].round(4).tolist()} N m, max |tau| '
               f'over the first 10 ticks {np.abs(first["tau"][:10]).max(axis=0).round(3)} N m; '
               f'first command after the recovery {rows["tau"][restart].round(4).tolist()} N m')
 
