@@ -782,37 +782,3 @@ def test_recorder_on_a_full_disk_fails_clearly_and_leaves_a_readable_bag(tmp_pat
         finally:
             subprocess.run(['umount', str(mnt)], check=False)
             mnt.rmdir()
-
-
-def test_a_stall_of_the_loop_itself_is_a_fault_of_one_tick_and_resumes(rig):
-    r = rig(**HELD_POSE)
-    r.run(100)
-    last_healthy = r.cmds[-1].copy()
-    t_before = r.states[-1]['t'][0]
-    # The loop stalls for 30 ms (state_timeout 10 ms) while the driver goes on.
-    for _ in range(30):
-        r.now += DT
-        r.feed()
-    r.now += DT / 2
-    r.tick(period=0.031)
-    assert r.faults[-1] == safety.FAULT_STALL and r.loop.stalls == 1
-    np.testing.assert_array_equal(r.cmds[-1], last_healthy)   # held, not stepped
-    r.run(3)
-    assert r.faults[-3:] == [safety.FAULT_NONE] * 3
-    assert r.loop.resumes == 1 and r.loop.reholds == 0
-    first = r.states[-3]
-    np.testing.assert_array_equal(first['w_hat'], last_healthy)
-    assert first['t'][0] > t_before + 0.03                       # the reference went on
-    # A period just under state_timeout is a late tick, not a stall.
-    r.run(1)
-    r.now += DT
-    r.feed()
-    r.tick(period=0.0099)
-    assert r.faults[-1] == safety.FAULT_NONE and r.loop.stalls == 1
-    # With trigger: state (simulation time) the wall-clock period is no stall.
-    s = rig(stamp_time=True)
-    for _ in range(20):
-        s.now += DT
-        s.feed()
-        s.tick(period=0.05)
-    assert s.loop.stalls == 0 and set(s.faults) == {safety.FAULT_NONE}

@@ -215,10 +215,9 @@ class ControlLoop:
         sample plausibility; reference points replaced by a held one; ticks on which the
         rate limit or a position limit changed the effort; driver samples the law did not
         step with; state rows written.
-    resumes, reholds, stalls : int
+    resumes, reholds : int
         Restarts after a fault that kept the setpoint in force, and that held the arm where
-        it was; ticks that came ``state_timeout`` or more after the previous one (a stall of
-        the loop itself: a fault of that tick, ``FAULT_STALL``).
+        it was.
     modes : aitsm_control.control.loop_modes.LoopModes
         The mode and the fault in force.
     last_compute : float [s]
@@ -303,7 +302,6 @@ class ControlLoop:
         self.states_written = 0
         self.resumes = 0
         self.reholds = 0
-        self.stalls = 0
         self.last_compute = 0.0
         # Samples the law did not step with, from the stamps (the hold policy, see
         # _count_missed_samples).
@@ -319,7 +317,6 @@ class ControlLoop:
         self._warn_fault = Throttle(WARN_PERIOD_S)
         self._warn_recover = Throttle(WARN_PERIOD_S)
         self._warn_restart = Throttle(WARN_PERIOD_S)
-        self._warn_stall = Throttle(WARN_PERIOD_S)
         self._warn_late = Throttle(WARN_PERIOD_S)
         self._warn_law = Throttle(WARN_PERIOD_S)
         self._warn_implausible = Throttle(WARN_PERIOD_S)
@@ -579,9 +576,6 @@ class ControlLoop:
             now_ns = self._stamp_ns
         if started:
             fault = self._input_fault(watch_now, late)
-            if (fault == safety.FAULT_NONE and not self.stamp_time
-                    and period >= self.safety.state_timeout):   # lockstep: sim time
-                fault = self._stall(period)
             if fault != safety.FAULT_NONE:
                 modes.fault(fault, watch_now)
                 return self._fault_tick(now_ns, period, fault, watch_now)
@@ -787,19 +781,6 @@ class ControlLoop:
         if self._watch_plausibility():
             return safety.FAULT_IMPLAUSIBLE
         return safety.FAULT_NONE
-
-    def _stall(self, period):
-        """The loop itself stalled for ``state_timeout`` or longer (its tick's period): a
-        fault of this tick. Stepping the law would difference a sample a whole stall away
-        from its history as if one period had passed (velocity and TDE acceleration
-        spikes); the next tick resumes it from the last healthy command instead."""
-        self.stalls += 1
-        if self._warn_stall.ready():
-            self._log.warning(
-                f'the loop stalled for {period * 1e3:.1f} ms (state_timeout '
-                f'{self.safety.state_timeout * 1e3:g} ms; {self.stalls} stalls so far): the '
-                'last healthy command this tick, the law resumes at the next')
-        return safety.FAULT_STALL
 
     def _watch(self, watch_now, late):
         """The joint_states watchdog, once per tick: whether it has tripped (a fault)."""

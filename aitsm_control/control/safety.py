@@ -51,7 +51,6 @@ __all__ = [
     'FAULT_NONE',
     'FAULT_NONFINITE',
     'FAULT_REFERENCE',
-    'FAULT_STALL',
     'FAULT_STATE_TIMEOUT',
     'SAFETY_PARAMS',
     'DEFAULT_EFFORT_RATE_LIMIT',
@@ -82,7 +81,6 @@ FAULT_NONFINITE = 2
 FAULT_IMPLAUSIBLE = 3
 FAULT_LAW = 4
 FAULT_REFERENCE = 5
-FAULT_STALL = 6
 FAULT_NAMES = {
     FAULT_NONE: 'ok',
     FAULT_STATE_TIMEOUT: 'joint_states timeout: commanding zero effort',
@@ -91,8 +89,6 @@ FAULT_NAMES = {
                         'commanding zero effort'),
     FAULT_LAW: 'law state non-finite or absurd: commanded zero this tick, law reset',
     FAULT_REFERENCE: 'implausible reference: holding the last plausible one',
-    FAULT_STALL: ('the controller itself stalled for state_timeout or longer: the last '
-                  'healthy command this tick, the law resumes at the next'),
 }
 
 #: A simulated state beyond these is taken as numerical divergence [rad], [rad/s].

@@ -41,11 +41,10 @@ FIELD_UNITS = (
     ('period', 's', 'measured tick period'),
     ('compute', 's', 'compute time of the control law'),
     ('late_ticks', '-', 'ticks later than 0.5 ms, counted since the law started'),
-    ('fault', '-', 'fault code of this tick: 0 ok, 1 joint_states timeout, 2 non-finite '
-     'torque (zero effort), 3 implausible or suspended joint_states, 4 law state absurd '
-     '(law resumed), 5 implausible reference (held), 6 the loop itself stalled (law '
-     'resumed); during 1, 3, 4 and 6 the last healthy command for fault_hold_time, then '
-     'zero; see aitsm_control.control.safety.FAULT_NAMES'),
+    ('fault', '-', 'fault code of this tick: 0 ok, 1 joint_states timeout (zero effort), '
+     '2 non-finite torque (zero effort), 3 implausible or suspended joint_states (zero '
+     'effort), 4 law state absurd (zero effort, law reset), 5 implausible reference '
+     '(held); see aitsm_control.control.safety.FAULT_NAMES'),
     ('faults', '-', 'joint_states timeouts since the node started'),
     ('dropped', '-', 'JointStates dropped (invalid, or stamp not increasing) since start'),
     ('limited', '-', 'safety stage that changed the effort of this joint: 1 rate limit, '

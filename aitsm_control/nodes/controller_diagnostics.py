@@ -157,7 +157,6 @@ def safety_status(loop, now, node_name, hardware_id, extra=None):
         'position_limited_ticks': loop.position_limited_ticks,
         'law_faults': loop.law_faults,
         'resumes': loop.resumes,
-        'stalls': loop.stalls,
         'reholds': loop.reholds,
         'tde_torque': loop.tde_torque,
         'implausible_faults': loop.implausible_faults,
