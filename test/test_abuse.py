@@ -1084,5 +1084,14 @@ def test_with_multiple_publishers_allowed_conflicting_samples_are_implausible(ar
     implausible = np.flatnonzero(during['fault'] == safety.FAULT_IMPLAUSIBLE)
     assert implausible.size, seq
     tail = during.between(during.mono[implausible[0]])
-    assert np.all(tail['tau'][tail['fault'] != 0] == 0.0)     # zero effort while faulted
+    # While faulted: the last healthy command (for fault_hold_time from the start of the
+    # fault), or zero effort; never a command the law computed on the flood.
+    faulted = tail['fault'] != 0
+    starts = np.flatnonzero(faulted & ~np.concatenate(([False], faulted[:-1])))
+    for start in starts:
+        stop = start + int(np.argmin(faulted[start:])) if not faulted[start:].all() \
+            else len(faulted)
+        held = during['tau'][max(np.searchsorted(during.mono, tail.mono[start]) - 1, 0)]
+        for tau in tail['tau'][start:stop]:
+            assert np.all(tau == 0.0) or np.array_equal(tau, held), (tau, held)
     assert counter(after, 'timeouts') == counter(before, 'timeouts')
