@@ -430,3 +430,12 @@ def test_import_does_not_load_rclpy():
     res = subprocess.run([sys.executable, '-c', code], cwd=REPO, env=env,
                          capture_output=True, text=True, timeout=60)
     assert res.returncode == 0, res.stderr
+
+
+def test_flexible_joint_arm_is_a_plant():
+    from aitsm_control.plant import Plant
+    arm = FlexibleJointArm(ArmParams(joint_names=('a', 'b'), effort_limit=(30.0, 20.0)))
+    assert isinstance(arm, Plant)
+    assert arm.joint_names == ('a', 'b')
+    assert arm.n_joints == 2
+    np.testing.assert_array_equal(arm.effort_limit, [30.0, 20.0])

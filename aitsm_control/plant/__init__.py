@@ -10,5 +10,6 @@ Pure numpy + numba; importing this package never imports rclpy.
 
 from .arm import ArmBatch, FlexibleJointArm
 from .params import ArmParams, load_simulator_params
+from .protocol import Plant
 
-__all__ = ['ArmParams', 'FlexibleJointArm', 'ArmBatch', 'load_simulator_params']
+__all__ = ['ArmParams', 'FlexibleJointArm', 'ArmBatch', 'Plant', 'load_simulator_params']

@@ -319,6 +319,21 @@ class FlexibleJointArm:
         return self._b.n_substeps
 
     @property
+    def joint_names(self) -> tuple[str, ...]:
+        """Names of the two joints (:class:`~aitsm_control.plant.Plant`)."""
+        return tuple(self._b._params[0].joint_names)
+
+    @property
+    def n_joints(self) -> int:
+        """Number of joints, 2 (:class:`~aitsm_control.plant.Plant`)."""
+        return 2
+
+    @property
+    def effort_limit(self) -> np.ndarray:
+        """(2,) ndarray [N m], clamp of the applied motor torque (a copy)."""
+        return self._b._lim[0].copy()
+
+    @property
     def q(self) -> np.ndarray:
         """(2,) ndarray [rad], true link angles."""
         return self._b._x[0, 0:2].copy()
