@@ -1,4 +1,8 @@
-"""ROS 2 node ``simulator``: the simulated cable-driven arm behind the driver contract.
+"""ROS 2 node ``simulator``: a simulated arm behind the driver contract.
+
+The arm is the paper's 2-joint cable-driven arm, or, with ``model_file``, any arm given as
+an MJCF or URDF model and simulated with MuJoCo; the node holds it as a
+:class:`~aitsm_control.plant.Plant` and knows no joint count of its own.
 
 It stands where a real hardware driver stands (see ``docs/driver_contract.md``):
 
@@ -28,10 +32,14 @@ and warned about (throttled). After a stall of more than ``MAX_CATCH_UP_TICKS`` 
 is not replayed: the arm is frozen over it (counted as skipped).
 
 Parameters are those of ``config/simulator.yaml`` (see ``docs/simulator.md``) plus
-``command_timeout``; their schema is :mod:`aitsm_control.nodes.simulator_parameters`. Only
-``payload_kg`` can be changed while running (``ros2 param set /simulator payload_kg 0.5``);
-it takes effect at the next tick. Everything else is read-only. A key of a params file that
-is not a parameter is warned about and ignored.
+``command_timeout``; their schema is :mod:`aitsm_control.nodes.simulator_parameters`. A
+relative ``model_file`` is relative to the params file that sets it (the node reads the
+``--params-file`` arguments of its command line), otherwise to the working directory; a
+missing or broken model file is an error naming the file (and MuJoCo's message), exit code
+2, before anything is published. Only the paper's arm's ``payload_kg`` can be changed while
+running (``ros2 param set /simulator payload_kg 0.5``); it takes effect at the next tick.
+Everything else is read-only. A key of a params file that is not a parameter is warned
+about and ignored.
 
 This module is the wiring: topics, timer, parameters and lockstep. What the drive does with
 commands and time is :mod:`aitsm_control.nodes.simulator_drive` (ROS-free), the arm is
@@ -60,6 +68,7 @@ from std_msgs.msg import Float64MultiArray
 
 from aitsm_control.control import realtime, safety
 from aitsm_control.control.throttle import Throttle
+from aitsm_control.core.schema import PER_JOINT, SCALAR
 from aitsm_control.nodes.simulator_drive import (
     LATE_FACTOR,
     MAX_CATCH_UP_TICKS,
@@ -71,19 +80,25 @@ from aitsm_control.nodes.simulator_drive import (
     divergence_text,
 )
 from aitsm_control.nodes.simulator_parameters import (
+    MODEL_FILE,
     PARAMETERS,
-    SIMULATOR_PARAMS,
+    SETTINGS,
+    ModelFileError,
     SimulatorConfigError,
+    make_plant,
+    model_file_base_dir,
     parameter_table_markdown,
-    read_parameters,
+    plant_schema,
+    read_settings,
 )
-from aitsm_control.plant import FlexibleJointArm
-from aitsm_control.plant.params import N_JOINTS
+from aitsm_control.plant import Plant
 from aitsm_control.ros import spinning
 from aitsm_control.ros.lockstep import LockstepDriver, StartGate, lockstep_command_qos
 from aitsm_control.ros.parameters import (
     coerce_to_declared,
     declare_parameters,
+    descriptor,
+    parameter_overrides,
     python_value,
     warn_unknown,
 )
@@ -92,6 +107,7 @@ from aitsm_control.ros.qos import command_qos, overriding_options, publisher_qos
 __all__ = [
     'MAX_CATCH_UP_TICKS',
     'PARAMETERS',
+    'ModelFileError',
     'SimulatorConfigError',
     'SimulatorDiverged',
     'SimulatorNode',
@@ -114,19 +130,25 @@ class SimulatorNode(Node):
 
     Parameters
     ----------
+    model_base_dir : str or Path, optional
+        Directory a relative ``model_file`` is relative to (default: the working directory;
+        :func:`main` gives the directory of the params file that set it).
     **kwargs
         Passed to `rclpy.node.Node` (e.g. ``namespace``, ``parameter_overrides``,
         ``context``).
 
     Raises
     ------
+    ModelFileError
+        ``model_file`` names no file or one MuJoCo cannot load.
     SimulatorConfigError
         A parameter has the wrong type or is out of range, or a topic name is invalid; the
         message names the key.
     """
 
-    def __init__(self, **kwargs: Any) -> None:
+    def __init__(self, model_base_dir=None, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
+        self._model_base_dir = model_base_dir
         self.stats = SimulatorStats()
         try:
             self._setup()
@@ -138,26 +160,37 @@ class SimulatorNode(Node):
     # ------------------------------------------------------------------ setup
     def _setup(self) -> None:
         try:
-            values = declare_parameters(self, SIMULATOR_PARAMS, N_JOINTS)
+            model_file = MODEL_FILE.parse(
+                declare_parameters(self, (MODEL_FILE,))[MODEL_FILE.name])
+            if model_file:
+                # The joints are known once the model is loaded: build the plant from the
+                # values given, then declare what it runs with.
+                self._arm, values = self._declare_model_arm(model_file)
+                values.update(declare_parameters(self, SETTINGS))
+            else:
+                values = declare_parameters(self, plant_schema() + SETTINGS)
+                self._arm = make_plant('', values)
+        except ModelFileError:
+            raise
         except ValueError as exc:
             raise SimulatorConfigError(str(exc)) from None
-        params, settings = read_parameters(values)
+        settings = read_settings(values)
         self.executor_kind = settings['executor']  # read by main()
         self.realtime_settings = settings['realtime']  # applied by main()
         self._hold = settings['hold_until_first_command']
-        self._names = list(params.joint_names)
-        self._period = 1.0 / params.rate_hz
+        self._names = list(self._arm.joint_names)
+        self._period = self._arm.dt
         self._period_ns = int(round(self._period * 1e9))
+        # The live payload of a plant that carries one (the paper's arm).
+        self._has_payload = 'payload_kg' in values and hasattr(self._arm, 'payload_kg')
 
-        # Numba JIT warm-up on a throwaway arm, so that the first ticks are not late.
-        zero = np.zeros(len(self._names))
-        warm = FlexibleJointArm(params)
-        warm.step(zero)
-        warm.measure()
-        self._arm = FlexibleJointArm(params)
+        # Warm-up (Numba's JIT, MuJoCo's first step), so that the first ticks are not late;
+        # the reset restarts time, delay line and noise generators.
+        self._arm.step(self._arm.gravity_torque())
+        self._arm.measure()
         self._arm.reset()
         self._commands = EffortCommands(self._names)
-        self._held = HeldCommand(params.effort_limit, settings['command_timeout'],
+        self._held = HeldCommand(self._arm.effort_limit, settings['command_timeout'],
                                  not self._hold, self.stats)
         self._plant_clock = PlantClock(self._period, self.stats)
         self._stamp_origin_ns = 0      # node-clock stamp of plant tick 0 [ns]
@@ -199,12 +232,48 @@ class SimulatorNode(Node):
 
         self._timer = self.create_timer(self._period, self._on_timer)
         self._setup_lockstep(settings)
+        what = f'model {model_file!r}' if model_file else "the paper's arm"
+        payload = f', payload {self._arm.payload_kg:g} kg' if self._has_payload else ''
         self.get_logger().info(
-            f'simulating {self._names} at {params.rate_hz:g} Hz, payload '
-            f'{params.payload_kg:g} kg; '
+            f'simulating {what}, joints {self._names} at {1.0 / self._period:g} Hz{payload}; '
             + ('holding the arm until the first command' if self._hold
                else 'no hold: zero torque until the first command')
         )
+
+    def _declare_model_arm(self, model_file: str):
+        """Build the model-file plant from the given values, then declare its parameters
+        with the values it runs with (a per-joint value as one number per joint, an unset
+        effort limit as the model's); a per-joint key left to the model and not given is
+        not declared.
+
+        Returns
+        -------
+        plant : Plant
+        values : dict
+            ``{name: plain value}`` of the declared parameters.
+        """
+        overrides = parameter_overrides(self)
+        specs = [spec for spec in plant_schema(model_file) if spec.name != MODEL_FILE.name]
+        given = {spec.name: python_value(overrides[spec.name].value) for spec in specs
+                 if spec.name in overrides}
+        plant = make_plant(model_file, given, self._model_base_dir)
+        n = plant.n_joints
+        from_plant = {'effort_limit': plant.effort_limit,
+                      'initial_positions': getattr(plant, 'initial_positions', None)}
+        values = {}
+        for spec in specs:
+            value = given.get(spec.name, spec.default)
+            if spec.kind == PER_JOINT:
+                if value is None:
+                    value = from_plant.get(spec.name)
+                    if value is None:
+                        continue
+                value = [float(v) for v in np.broadcast_to(np.asarray(value, float), (n,))]
+            elif spec.kind == SCALAR:
+                value = float(value)
+            self.declare_parameter(spec.name, value, descriptor(spec, n), ignore_override=True)
+            values[spec.name] = value
+        return plant, values
 
     # ------------------------------------------------------------------ parameters
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
@@ -221,7 +290,7 @@ class SimulatorNode(Node):
 
     def _after_set_parameters(self, params: list[Parameter]) -> None:
         for p in params:
-            if p.name == 'payload_kg':
+            if p.name == 'payload_kg' and self._has_payload:
                 self._arm.payload_kg = float(p.value)
                 self.get_logger().info(f'payload_kg set to {float(p.value):g} kg')
 
@@ -371,7 +440,7 @@ class SimulatorNode(Node):
 
     # ------------------------------------------------------------------ accessors
     @property
-    def arm(self) -> FlexibleJointArm:
+    def arm(self) -> Plant:
         """The simulated arm (read its true state; step it only through the node)."""
         return self._arm
 
@@ -404,7 +473,7 @@ class SimulatorNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Run the simulator node until Ctrl-C; return the exit code (0 ok, 1 bad config,
-    2 bad command line or params file, 3 numerical divergence)."""
+    2 bad command line, params file or model file, 3 numerical divergence)."""
     spinning.set_timer_slack_from_env()  # before rclpy.init: the middleware threads inherit it
     try:
         rclpy.init(args=args)
@@ -414,10 +483,14 @@ def main(args: list[str] | None = None) -> int:
     node = None
     code = 0
     try:
-        node = SimulatorNode()
+        node = SimulatorNode(
+            model_base_dir=model_file_base_dir(sys.argv if args is None else args, NODE_NAME))
         # thread_priority, lock_memory, cpu_affinity: on this thread, which spins the node
         realtime.apply(node.realtime_settings, node.get_logger())
         spinning.spin(node, node.executor_kind)  # parameter 'executor'
+    except ModelFileError as exc:
+        rclpy.logging.get_logger(NODE_NAME).error(f'bad model file: {exc}')
+        code = 2
     except SimulatorConfigError as exc:
         rclpy.logging.get_logger(NODE_NAME).error(f'bad parameter: {exc}')
         code = 1

@@ -241,17 +241,30 @@ class PlantClock:
         return due, gap, late
 
 
-def divergence_text(arm):
-    """Why the simulated arm's state is not sane any more, or ``None``.
+def divergence_text(plant):
+    """Why the simulated plant's state is not sane any more, or ``None``.
+
+    The state checked is the plant's true one where it shows it (link angles and rates
+    ``q``, ``dq``, and the motor side ``phi``, ``dphi`` of an elastic transmission), else
+    the measured one (:meth:`~aitsm_control.plant.Plant.measure`).
 
     Parameters
     ----------
-    arm : aitsm_control.plant.FlexibleJointArm
+    plant : aitsm_control.plant.Plant
     """
-    reason = safety.divergence(np.concatenate([arm.q, arm.phi]),
-                               np.concatenate([arm.dq, arm.dphi]))
+    positions, rates, names = [], [], []
+    for pos, rate, what in (('q', 'dq', 'link'), ('phi', 'dphi', 'motor')):
+        if hasattr(plant, pos) and hasattr(plant, rate):
+            positions.append(np.ravel(getattr(plant, pos)))
+            rates.append(np.ravel(getattr(plant, rate)))
+            names.append(what)
+    if positions:
+        what = ' and '.join(f'{n} angles and rates' for n in names)
+    else:
+        measured_q, measured_dq, _ = plant.measure()
+        positions, rates, what = [measured_q], [measured_dq], 'measured angles and rates'
+    reason = safety.divergence(np.concatenate(positions), np.concatenate(rates))
     if reason is None:
         return None
-    return (f'numerical divergence at plant tick {arm.tick} (t = {arm.t:.4f} s): {reason}; '
-            'stopping instead of publishing it (q, dq are link angles and rates, then motor '
-            'angles and rates)')
+    return (f'numerical divergence at plant tick {plant.tick} (t = {plant.t:.4f} s): {reason}; '
+            f'stopping instead of publishing it (q, dq are the {what}, in that order)')

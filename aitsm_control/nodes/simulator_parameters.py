@@ -1,12 +1,22 @@
 """The simulator node's parameters: the arm's schema and the node's own settings.
 
-:data:`SIMULATOR_PARAMS` is the node's whole schema: the simulated arm's
-(:data:`aitsm_control.plant.params.ARM_PARAMS`, validated by :class:`ArmParams`) and then the
-node's settings (:data:`SETTINGS`), which are not part of the plant model. The node declares
-it (:func:`aitsm_control.ros.parameters.declare_parameters`), :func:`read_parameters` checks
-the values and ``docs/simulator.md`` holds :func:`parameter_table_markdown`. Only
-``payload_kg`` is live.
+The node simulates one of two kinds of plant, chosen by ``model_file`` (:data:`MODEL_FILE`,
+declared first):
+
+- ``model_file`` empty: the paper's 2-joint flexible-joint arm. Its schema is
+  :data:`aitsm_control.plant.params.ARM_PARAMS`, validated by :class:`ArmParams`;
+  :data:`SIMULATOR_PARAMS` is it followed by the node's settings (:data:`SETTINGS`).
+- ``model_file`` set: an arm given as an MJCF or URDF model, simulated with MuJoCo; its
+  schema is the plant's (:func:`plant_schema`), and the joints come from the model.
+
+The node declares the schema (:func:`aitsm_control.ros.parameters.declare_parameters`),
+:func:`read_settings` checks the settings, :func:`make_plant` builds the plant from the
+arm's values, and ``docs/simulator.md`` holds :func:`parameter_table_markdown`. Only
+``payload_kg`` (the paper's arm) is live.
 """
+
+import os
+from pathlib import Path
 
 from aitsm_control.control.realtime import REALTIME_PARAMS, parse_settings
 from aitsm_control.core.schema import (
@@ -18,17 +28,32 @@ from aitsm_control.core.schema import (
     by_name,
     markdown_table,
 )
-from aitsm_control.plant import ArmParams
+from aitsm_control.plant import ArmParams, FlexibleJointArm
 from aitsm_control.plant.params import ARM_PARAMS
 from aitsm_control.ros.spinning import executor_param
 
-__all__ = ['PARAMETERS', 'SETTINGS', 'SIMULATOR_PARAMS', 'SimulatorConfigError',
-           'parameter_table_markdown', 'read_parameters']
+__all__ = ['MODEL_FILE', 'PARAMETERS', 'SETTINGS', 'SIMULATOR_PARAMS', 'ModelFileError',
+           'SimulatorConfigError', 'make_plant', 'model_file_base_dir',
+           'parameter_table_markdown', 'plant_schema', 'read_parameters', 'read_settings',
+           'resolve_model_file']
 
 
 class SimulatorConfigError(ValueError):
     """A parameter of the simulator node is missing, of the wrong type or out of range."""
 
+
+class ModelFileError(SimulatorConfigError):
+    """``model_file`` names no file, or one the simulator cannot load (the node exits 2)."""
+
+
+#: The arm to simulate; declared before everything else, since it decides the schema.
+MODEL_FILE = ParamSpec(
+    'model_file', STRING, '-', 'MJCF (.xml) or URDF (.urdf) model of the arm, simulated with '
+    'MuJoCo; the joint names, effort limits and dynamics come from the model. A relative '
+    'path is relative to the directory of the params file (--params-file) that sets it; set '
+    'otherwise (-p, or no params file), relative to the working directory. Empty: the '
+    "paper's 2-joint cable-driven arm of the parameters below.", default='', read_only=True,
+    rule='empty, or an MJCF or URDF file')
 
 #: The node's own settings (read-only), after the arm's parameters.
 SETTINGS = (
@@ -67,15 +92,43 @@ SETTINGS = (
     executor_param(),
 ) + REALTIME_PARAMS
 
-#: The simulator node's schema, in the order of ``config/simulator.yaml`` and the docs.
-SIMULATOR_PARAMS = tuple(ARM_PARAMS) + SETTINGS
+#: The simulator node's schema for the paper's arm, in the order of ``config/simulator.yaml``
+#: and the docs (``model_file`` empty).
+SIMULATOR_PARAMS = (MODEL_FILE,) + tuple(ARM_PARAMS) + SETTINGS
 #: ``{name: spec}`` of :data:`SIMULATOR_PARAMS`.
 PARAMETERS = by_name(SIMULATOR_PARAMS)
 _ARM_KEYS = tuple(spec.name for spec in ARM_PARAMS)
 
 
+def read_settings(values):
+    """Check the node's own settings.
+
+    Parameters
+    ----------
+    values : mapping
+        ``{name: plain value}`` holding every name of :data:`SETTINGS`.
+
+    Returns
+    -------
+    dict
+        The parsed settings (bool, str, float, int; ``realtime``: the
+        :class:`~aitsm_control.control.realtime.Settings` of the last three).
+
+    Raises
+    ------
+    SimulatorConfigError
+        Naming the parameter, its value and the rule.
+    """
+    try:
+        settings = {spec.name: spec.parse(values[spec.name]) for spec in SETTINGS}
+        settings['realtime'] = parse_settings(values)
+    except ValueError as exc:
+        raise SimulatorConfigError(str(exc)) from None
+    return settings
+
+
 def read_parameters(values):
-    """Check the node's values: the arm's as :class:`ArmParams`, the settings one by one.
+    """Check the paper's arm's values as :class:`ArmParams`, and the settings.
 
     Parameters
     ----------
@@ -86,8 +139,7 @@ def read_parameters(values):
     -------
     params : ArmParams
     settings : dict
-        The parsed settings (bool, str, float, int; ``realtime``: the
-        :class:`~aitsm_control.control.realtime.Settings` of the last three).
+        As :func:`read_settings`.
 
     Raises
     ------
@@ -96,11 +148,145 @@ def read_parameters(values):
     """
     try:
         params = ArmParams.from_mapping({k: values[k] for k in _ARM_KEYS if k in values})
-        settings = {spec.name: spec.parse(values[spec.name]) for spec in SETTINGS}
-        settings['realtime'] = parse_settings(values)
     except ValueError as exc:
         raise SimulatorConfigError(str(exc)) from None
-    return params, settings
+    return params, read_settings(values)
+
+
+def model_file_base_dir(argv, node_name='simulator', cwd=None):
+    """The directory a relative ``model_file`` is relative to.
+
+    It is the directory of the last ``--params-file`` of the ROS arguments whose entry for
+    the node sets ``model_file`` (a later file overrides an earlier one, as in ROS); the
+    working directory if none does or a ``-p model_file:=...`` overrides them.
+
+    Parameters
+    ----------
+    argv : sequence of str
+        The process's arguments (``sys.argv``, or what ``rclpy.init`` was given).
+    node_name : str
+    cwd : str or Path, optional
+        Default: :func:`os.getcwd`.
+
+    Returns
+    -------
+    Path
+    """
+    from aitsm_control.core.params_file import load_params_file
+
+    base = Path(cwd if cwd is not None else os.getcwd())
+    argv = list(argv or ())
+    if '--ros-args' not in argv:
+        return base
+    found = base
+    i = argv.index('--ros-args') + 1
+    while i < len(argv):
+        arg = argv[i]
+        if arg == '--':
+            break
+        if arg == '--ros-args':
+            i += 1
+            continue
+        if arg == '--params-file' and i + 1 < len(argv):
+            path = Path(argv[i + 1])
+            try:
+                if 'model_file' in load_params_file(path, node_name):
+                    found = (path if path.is_absolute() else base / path).parent
+            except (OSError, ValueError):
+                pass  # rclpy reports an unreadable params file itself
+            i += 2
+            continue
+        if arg in ('-p', '--param') and i + 1 < len(argv):
+            if argv[i + 1].split(':=', 1)[0].split(':', 1)[-1] == 'model_file':
+                found = base
+            i += 2
+            continue
+        i += 1
+    return found
+
+
+def resolve_model_file(model_file, base_dir):
+    """``model_file`` as an absolute path (relative: to ``base_dir``), checked to exist.
+
+    Raises
+    ------
+    ModelFileError
+        No such file (naming the parameter, the value and the path looked at).
+    """
+    path = Path(model_file).expanduser()
+    if not path.is_absolute():
+        path = Path(base_dir) / path
+    if not path.is_file():
+        raise ModelFileError(f'parameter {"model_file"!r} = {model_file!r}: no such file '
+                             f'{str(path)!r}')
+    return path
+
+
+def plant_schema(model_file=''):
+    """The arm's parameter specs for ``model_file`` (empty: the paper's arm's)."""
+    if not model_file:
+        return tuple(ARM_PARAMS)
+    from aitsm_control.plant.model_params import MODEL_ARM_PARAMS
+
+    return tuple(MODEL_ARM_PARAMS)
+
+
+def make_plant(model_file, values, base_dir=None):
+    """The plant the node simulates.
+
+    Parameters
+    ----------
+    model_file : str
+        Empty: the paper's arm (:class:`~aitsm_control.plant.FlexibleJointArm`) of
+        ``values``; else the model file (relative: to ``base_dir``), simulated by
+        :class:`~aitsm_control.plant.mujoco_arm.MujocoArm`.
+    values : mapping
+        ``{name: plain value}`` of the arm's schema (:func:`plant_schema`); other keys are
+        ignored.
+    base_dir : str or Path, optional
+        Directory of a relative ``model_file`` (default: the working directory).
+
+    Returns
+    -------
+    plant : aitsm_control.plant.Plant
+        Reset to its initial positions.
+
+    Raises
+    ------
+    ModelFileError
+        The model file is missing or MuJoCo cannot load it (naming the file and MuJoCo's
+        message).
+    SimulatorConfigError
+        A bad value of the arm's parameters, or one that does not fit the model.
+    """
+    keys = {spec.name for spec in plant_schema(model_file)}
+    values = {k: v for k, v in values.items() if k in keys}
+    if not model_file:
+        try:
+            params = ArmParams.from_mapping(values)
+        except ValueError as exc:
+            raise SimulatorConfigError(str(exc)) from None
+        plant = FlexibleJointArm(params)
+        plant.reset()
+        return plant
+    from aitsm_control.plant.model_params import ModelArmParams
+    from aitsm_control.plant.mujoco_arm import MujocoArm, load_model
+
+    path = resolve_model_file(model_file, base_dir or os.getcwd())
+    try:
+        params = ModelArmParams.from_mapping({**values, 'model_file': str(path)})
+    except ValueError as exc:
+        raise SimulatorConfigError(str(exc)) from None
+    try:
+        load_model(path)
+    except ValueError as exc:
+        raise ModelFileError(f'parameter {"model_file"!r} = {model_file!r}: {exc}') from None
+    try:
+        plant = MujocoArm(params)
+    except ValueError as exc:
+        raise SimulatorConfigError(str(exc)) from None
+    plant.reset()
+    return plant
 
 
 def parameter_table_markdown(values=None):

@@ -198,11 +198,18 @@ def coerce_to_double(parameter, expected_type):
     return Parameter(parameter.name, conv[0], conv[1](parameter.value))
 
 
-def _overrides(node):
-    # rclpy keeps the --ros-args / params-file values in this dict and takes them at
-    # declaration; there is no public way to convert one before it is taken.
+def parameter_overrides(node):
+    """``{name: rclpy.parameter.Parameter}``: the values the params files and ``-p`` give
+    ``node``, declared or not.
+
+    rclpy keeps the --ros-args / params-file values in this dict and takes them at
+    declaration; there is no public way to read or convert one before it is taken.
+    """
     overrides = getattr(node, '_parameter_overrides', None)
     return overrides if isinstance(overrides, dict) else {}
+
+
+_overrides = parameter_overrides
 
 
 def declare_parameters(node, specs, n_joints=None):
