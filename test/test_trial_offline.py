@@ -69,8 +69,13 @@ def test_select_runs_filters_and_refuses_empty_or_unknown():
     assert len(select_runs(periods=[40.0])) == 4
     with pytest.raises(ValueError, match='no run of the matrix matches'):
         select_runs(periods=[20], scenarios=['two'])
-    with pytest.raises(ValueError, match=r'period\(s\) 25 s not in the run matrix'):
-        select_runs(periods=[25])
+    # A period outside the matrix: scenario one at it (scenario two only when named).
+    assert [(r.name, r.payload_kg) for r in select_runs(periods=[25, 40], controllers=['itsm'])] \
+        == [('one_itsm_T40', 0.0), ('two_itsm_T40', 0.5), ('one_itsm_T25', 0.0)]
+    assert [(r.name, r.payload_kg) for r in select_runs(periods=[2.5], scenarios=['two'])] \
+        == [('two_aitsm_T2.5', 0.5), ('two_itsm_T2.5', 0.5)]
+    with pytest.raises(ValueError, match=r'period\(s\) -1, 0: must be finite numbers > 0'):
+        select_runs(periods=[-1, 0])
     with pytest.raises(ValueError, match='unknown controller'):
         select_runs(controllers=['pid'])
     with pytest.raises(ValueError, match='unknown scenario'):
@@ -240,7 +245,7 @@ def test_load_controller_params_checks_the_kind(tmp_path):
 
 
 @pytest.mark.parametrize('argv, message', [
-    (['--period', '25'], 'period(s) 25 s not in the run matrix'),
+    (['--period', '0'], 'period(s) 0: must be finite numbers > 0'),
     (['--period', 'abc'], "--period: not a number: 'abc'"),
     (['--controller', 'pid'], 'unknown controller(s) pid'),
     (['--scenario', 'two', '--period', '20'], 'no run of the matrix matches'),
@@ -262,9 +267,9 @@ def test_bad_flags_exit_2_with_a_clear_message(tmp_path, capsys, argv, message):
 def test_ros_modes_check_their_arguments_before_starting_anything(tmp_path, capsys, mode):
     # The node modes run (test/test_lockstep.py); bad arguments stop them before any process.
     with pytest.raises(SystemExit) as exc:
-        main(['--mode', mode, '--out', str(tmp_path), '--period', '25'])
+        main(['--mode', mode, '--out', str(tmp_path), '--period', '-25'])
     assert exc.value.code == 2
-    assert 'not in the run matrix' in capsys.readouterr().err
+    assert 'must be finite numbers > 0' in capsys.readouterr().err
     assert not (tmp_path / 'bags').exists()
 
 

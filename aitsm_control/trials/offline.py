@@ -40,8 +40,9 @@ import numpy as np
 
 from aitsm_control.core import make_controller
 from aitsm_control.core.laws import DIAGNOSTIC_NAMES
-from aitsm_control.plant import FlexibleJointArm
+from aitsm_control.plant import ArmParams
 from aitsm_control.trials.records import RunRecord
+from aitsm_control.trials.sim_arm import make_run_plant
 
 #: Law diagnostics recorded every tick, besides the torque.
 RECORDED_DIAGNOSTICS = ('theta', 'k_hat', 'rho3_hat', 's')
@@ -80,8 +81,10 @@ def run_offline(spec, controller_params, arm_params, progress=None):
         ``ros__parameters`` of the law's params file (``config/aitsm.yaml`` or
         ``config/itsm.yaml``). If it names a ``controller_type``, it must be
         ``spec.controller``; if it names a ``rate_hz``, it must equal the simulator's.
-    arm_params : ArmParams
-        The simulated arm; ``payload_kg`` is replaced by ``spec.payload_kg``. The control
+    arm_params : ArmParams or ModelArmParams
+        The simulated arm (:func:`aitsm_control.trials.sim_arm.load_arm_params`): the
+        paper's, whose ``payload_kg`` is replaced by ``spec.payload_kg``, or a model file's,
+        stepped through the :class:`~aitsm_control.plant.Plant` interface. The control
         period is ``arm_params.control_dt``.
     progress : callable, optional
         Called as ``progress(seconds)`` with the simulated time [s] done since the last
@@ -93,7 +96,7 @@ def run_offline(spec, controller_params, arm_params, progress=None):
         ``meta``: ``spec.metadata()`` plus ``dt`` [s], ``joint_names``, ``effort_limit``
         [N m] (the law's clip), ``q0`` [rad] (true initial angles), ``nonfinite_ticks``,
         ``wall_time_s`` and ``source = 'offline'``. ``series`` (m = duration / dt samples,
-        n = 2 joints): ``t`` (m,) [s]; ``q`` measured and ``q_true`` true link angles,
+        n = the arm's joints): ``t`` (m,) [s]; ``q`` measured and ``q_true`` true link angles,
         ``qd`` reference (m, n) [rad]; ``tau`` command and ``effort`` applied torque (m, n)
         [N m]; ``theta``, ``k_hat`` [1/s], ``rho3_hat`` [rad/s^2], ``s`` [rad/s] (m, n).
         Row k holds the values at t = k dt: the measurement the law saw and the command it
@@ -107,20 +110,27 @@ def run_offline(spec, controller_params, arm_params, progress=None):
     check_consistent(spec, controller_params, arm_params)
     dt = arm_params.control_dt
     controller = make_controller(spec.controller, controller_params, dt)
-    if controller.n_joints != 2:
+    arm = make_run_plant(arm_params, spec.payload_kg, dt)
+    n = arm.n_joints
+    if controller.n_joints != n:
         raise ValueError(f'joint_names has {controller.n_joints} joints; the simulated arm '
-                         'has 2')
-    arm = FlexibleJointArm(arm_params.replace(payload_kg=spec.payload_kg), dt=dt)
-    arm.reset()
+                         f'has {n} {list(arm.joint_names)}')
+    if not isinstance(arm_params, ArmParams) and \
+            tuple(controller.gains.joint_names) != tuple(arm.joint_names):
+        raise ValueError(f'joint_names {list(controller.gains.joint_names)} are not the '
+                         f'joints of {arm_params.model_file}, {list(arm.joint_names)}, in '
+                         'that order')
+    if len(spec.amplitude_deg) != n:  # one amplitude for every joint
+        spec = spec.for_joints(n)
 
     n_ticks = int(round(spec.duration_s / dt))
     t = np.arange(n_ticks) * dt
     qd, dqd, ddqd = (np.ascontiguousarray(x) for x in spec.reference().sample(t))
-    q_meas = np.empty((n_ticks, 2))
-    q_true = np.empty((n_ticks, 2))
-    tau = np.empty((n_ticks, 2))
-    effort = np.empty((n_ticks, 2))
-    diag = {name: np.empty((n_ticks, 2)) for name in RECORDED_DIAGNOSTICS}
+    q_meas = np.empty((n_ticks, n))
+    q_true = np.empty((n_ticks, n))
+    tau = np.empty((n_ticks, n))
+    effort = np.empty((n_ticks, n))
+    diag = {name: np.empty((n_ticks, n)) for name in RECORDED_DIAGNOSTICS}
     theta, k_hat, rho3_hat, s = (diag[name] for name in RECORDED_DIAGNOSTICS)
 
     q_true_0 = arm.q

@@ -69,27 +69,39 @@ def _table(header, rows):
     return lines
 
 
-def _comparison_table(runs, key):
-    """Table 1 (key 'rmse_deg') or 2 ('maxe_deg'): rows law x joint, columns T."""
-    header = ['(deg / period)'] + [f'T = {p:g} s' for p in TABLE_PERIODS_S]
+def _table_periods(runs, paper=True):
+    """Columns of Tables 1 and 2 [s]: the paper's periods (with ``paper``), then the other
+    periods of scenario one's runs, longest first."""
+    periods = list(TABLE_PERIODS_S) if paper else []
+    others = {float(r['period_s']) for r in runs if r.get('scenario') == 'one'}
+    return periods + sorted(others - set(periods), reverse=True)
+
+
+def _comparison_table(runs, key, paper=True):
+    """Table 1 (key 'rmse_deg') or 2 ('maxe_deg'): rows law x joint, columns T; the
+    paper's values beside the paper's arm's (``paper``)."""
+    periods = _table_periods(runs, paper)
+
+    def paper_value(kind, period, joint):
+        return _paper(kind, 'one', period, key, joint) if paper else None
+
+    header = ['(deg / period)'] + [f'T = {p:g} s' for p in periods]
     rows = []
     joints = _joints(runs)
     for joint in joints:
         for kind in ('aitsm', 'itsm'):
             row = [f'{LABELS[kind]} joint {joint + 1}']
-            for period in TABLE_PERIODS_S:
+            for period in periods:
                 run = find_run(runs, kind, 'one', period)
-                row.append(_cell(_value(run, key, joint),
-                                 _paper(kind, 'one', period, key, joint)))
+                row.append(_cell(_value(run, key, joint), paper_value(kind, period, joint)))
             rows.append(row)
     for joint in joints:
         row = [f'Proposed / Controller 2 joint {joint + 1}']
-        for period in TABLE_PERIODS_S:
+        for period in periods:
             sim = _ratio(_value(find_run(runs, 'aitsm', 'one', period), key, joint),
                          _value(find_run(runs, 'itsm', 'one', period), key, joint))
-            paper = _ratio(_paper('aitsm', 'one', period, key, joint),
-                           _paper('itsm', 'one', period, key, joint))
-            row.append(_cell(sim, paper, digits=2))
+            ratio = _ratio(paper_value('aitsm', period, joint), paper_value('itsm', period, joint))
+            row.append(_cell(sim, ratio, digits=2))
         rows.append(row)
     return _table(header, rows)
 
@@ -222,7 +234,7 @@ def _findings(runs):
     return lines
 
 
-def paper_tables_markdown(runs, level=2, wall_time=True):
+def paper_tables_markdown(runs, level=2, wall_time=True, paper=True):
     """The paper's Tables 1-3 and the extra metrics per run, as markdown.
 
     Parameters
@@ -233,17 +245,25 @@ def paper_tables_markdown(runs, level=2, wall_time=True):
         Heading level of the table titles (2 in ``report.md``; the README uses 3).
     wall_time : bool
         Include each run's wall time (the README leaves it out: it is not reproducible).
+    paper : bool
+        The runs are of the paper's arm: its periods as columns, its values beside, and
+        Table 3 (the payload). False (an arm of a model file): the runs' periods and
+        numbers alone, Table 3 only if a run carries a payload.
     """
     h = '#' * level
     lines = [f'{h} Table 1. RMSE of the steady control errors', '']
-    lines += _comparison_table(runs, 'rmse_deg')
+    lines += _comparison_table(runs, 'rmse_deg', paper)
     lines += ['', f'{h} Table 2. MAXE of the steady control errors', '']
-    lines += _comparison_table(runs, 'maxe_deg')
-    lines += ['', f'{h} Table 3. Proposed law with 0.5 kg load and with no load (T = 40 s)',
-              '']
-    lines += _payload_table(runs)
+    lines += _comparison_table(runs, 'maxe_deg', paper)
+    if paper or any(r.get('scenario') == 'two' for r in runs):
+        lines += ['', f'{h} Table 3. Proposed law with 0.5 kg load and with no load '
+                  '(T = 40 s)', '']
+        lines += _payload_table(runs)
+    joints = list(_joints(runs))
+    per_joint = ('"joint 1 / joint 2"' if len(joints) == PAPER_JOINTS else
+                 '"' + ' / '.join(f'joint {j + 1}' for j in joints) + '"')
     lines += ['', f'{h} Extra metrics per run', '',
-              'Per joint "joint 1 / joint 2". Effort RMS, chattering index (RMS of the '
+              f'Per joint {per_joint}. Effort RMS, chattering index (RMS of the '
               'tick-to-tick change of the command) and share of ticks at the effort limit over '
               'the window; adaptive values over the whole run (peak) and at its end (final). '
               'For Controller 2, k_hat is the constant k1 and rho3_hat is A_hat.', '']
@@ -303,14 +323,22 @@ def render_markdown(results, figures=()):
     """
     runs = results.get('runs', [])
     mode = results.get('mode', MISSING)
+    config = results.get('config') or {}
+    model_file = (config.get('simulator') or {}).get('model_file')
     lines = [f'# Trial report ({mode})', '']
-    lines += [
-        'RMSE and MAXE are computed over the second period [T, 2T) of each run from the '
-        "measured (encoder) joint angle, as in the paper. Each cell: this trial (the paper's "
-        f"value on Polaris-I). {MISSING} = run not in this trial. The paper's numbers are "
-        'for comparison of shape, not to match.', '',
-    ]
-    lines += paper_tables_markdown(runs).splitlines()
+    if model_file:
+        lines += [
+            'RMSE and MAXE are computed over the second period [T, 2T) of each run from the '
+            f'measured (encoder) joint angle. The arm is the model {model_file}; the '
+            "paper's numbers, for its 2-joint arm, are not shown. "
+            f'{MISSING} = run not in this trial.', '']
+    else:
+        lines += [
+            'RMSE and MAXE are computed over the second period [T, 2T) of each run from the '
+            "measured (encoder) joint angle, as in the paper. Each cell: this trial (the "
+            f"paper's value on Polaris-I). {MISSING} = run not in this trial. The paper's "
+            'numbers are for comparison of shape, not to match.', '']
+    lines += paper_tables_markdown(runs, paper=not model_file).splitlines()
     lines += ['', '## Findings', '']
     lines += _findings(runs)
     timing = results.get('timing')
@@ -325,7 +353,6 @@ def render_markdown(results, figures=()):
     if notes:
         lines += ['', '## Notes', '']
         lines += [f'- {name}: {note}' for name, note in notes]
-    config = results.get('config') or {}
     if config:
         lines += ['', '## Configuration', '']
         for key in ('aitsm', 'itsm'):
@@ -338,7 +365,15 @@ def render_markdown(results, figures=()):
                              + (f', from {config["paths"][key]}' if key in
                                 config.get('paths', {}) else ''))
         sim = config.get('simulator')
-        if sim:
+        if sim and model_file:
+            lines.append(f'- Simulated arm: model {model_file}, encoder_resolution_deg '
+                         f'{sim.get("encoder_resolution_deg", MISSING)}, position_noise_std '
+                         f'{sim.get("position_noise_std", MISSING)}, actuation_delay_ticks '
+                         f'{sim.get("actuation_delay_ticks", MISSING)}, elastic_transmission '
+                         f'{sim.get("elastic_transmission", MISSING)}'
+                         + (f', from {config["paths"]["simulator"]}' if 'simulator' in
+                            config.get('paths', {}) else ''))
+        elif sim:
             lines.append(f'- Simulated arm: encoder_resolution_deg '
                          f'{sim.get("encoder_resolution_deg", MISSING)}, position_noise_std '
                          f'{sim.get("position_noise_std", MISSING)}, actuation_delay_ticks '

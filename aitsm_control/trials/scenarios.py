@@ -21,6 +21,7 @@ Examples
 ['one_aitsm_T20']
 """
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -49,11 +50,21 @@ EXCITATION_SCENARIO = 'excitation'
 CONTROLLER_LABELS = {'aitsm': 'Proposed', 'itsm': 'Controller 2'}
 
 
-def _pair(value, name):
-    out = tuple(float(v) for v in np.broadcast_to(np.asarray(value, dtype=float), (2,)))
-    if not all(math.isfinite(v) for v in out):
-        raise ValueError(f'{name} = {value!r}: must be finite')
+def _per_joint(value, name):
+    out = tuple(float(v) for v in np.atleast_1d(np.asarray(value, dtype=float)).ravel())
+    if not out or not all(math.isfinite(v) for v in out):
+        raise ValueError(f'{name} = {value!r}: must be one finite number or a list of them')
     return out
+
+
+def _for_joints(values, n_joints, name):
+    """``values`` for n joints: as they are if there are n, else one value repeated."""
+    if len(values) == n_joints:
+        return tuple(values)
+    if len(set(values)) == 1:
+        return (values[0],) * n_joints
+    raise ValueError(f'{name} = {list(values)!r} has {len(values)} values for an arm of '
+                     f'{n_joints} joints: give one value for every joint or {n_joints}')
 
 
 @dataclass(frozen=True)
@@ -72,10 +83,11 @@ class RunSpec:
     payload_kg : float
         Tip payload carried by the simulated arm [kg], >= 0. It replaces the simulator
         file's ``payload_kg`` for this run.
-    amplitude_deg : (2,) tuple of float
-        Reference amplitude per joint [deg].
-    offset_deg : (2,) tuple of float
-        Reference offset per joint [deg].
+    amplitude_deg : float or tuple of float
+        Reference amplitude per joint [deg]; one value (or equal values) means every joint
+        (:meth:`for_joints`).
+    offset_deg : float or tuple of float
+        Reference offset per joint [deg], likewise.
     n_periods : int
         Length of the run in periods, >= 1. The metrics cover the last period.
 
@@ -111,8 +123,34 @@ class RunSpec:
         object.__setattr__(self, 'period_s', period)
         object.__setattr__(self, 'payload_kg', payload)
         object.__setattr__(self, 'n_periods', int(self.n_periods))
-        object.__setattr__(self, 'amplitude_deg', _pair(self.amplitude_deg, 'amplitude_deg'))
-        object.__setattr__(self, 'offset_deg', _pair(self.offset_deg, 'offset_deg'))
+        object.__setattr__(self, 'amplitude_deg',
+                           _per_joint(self.amplitude_deg, 'amplitude_deg'))
+        object.__setattr__(self, 'offset_deg', _per_joint(self.offset_deg, 'offset_deg'))
+
+    def for_joints(self, n_joints, offset_deg=None):
+        """This run for an arm of ``n_joints`` joints.
+
+        Parameters
+        ----------
+        n_joints : int
+        offset_deg : sequence of float, optional
+            Replaces the offset (e.g. an arm's start pose, so that the sinusoid starts
+            where the arm is held) [deg].
+
+        Returns
+        -------
+        RunSpec
+            Amplitude and offset with one value per joint.
+
+        Raises
+        ------
+        ValueError
+            Neither one value for every joint nor ``n_joints`` of them.
+        """
+        offset = self.offset_deg if offset_deg is None else _per_joint(offset_deg, 'offset_deg')
+        return dataclasses.replace(
+            self, amplitude_deg=_for_joints(self.amplitude_deg, n_joints, 'amplitude_deg'),
+            offset_deg=_for_joints(offset, n_joints, 'offset_deg'))
 
     @property
     def name(self):
@@ -181,27 +219,31 @@ MATRIX_PERIODS_S = tuple(sorted({r.period_s for r in PAPER_MATRIX}, reverse=True
 
 
 def select_runs(controllers=None, periods=None, scenarios=None):
-    """The part of :data:`PAPER_MATRIX` that matches every given filter.
+    """The part of :data:`PAPER_MATRIX` that matches every given filter, and runs at other
+    periods.
 
     Parameters
     ----------
     controllers : iterable of str, optional
         Subset of ``('aitsm', 'itsm')``; default both.
     periods : iterable of float, optional
-        Subset of :data:`MATRIX_PERIODS_S` [s]; default all.
+        Periods [s], any > 0; default those of the matrix (:data:`MATRIX_PERIODS_S`). A
+        period of the matrix selects its runs; any other adds a run of each selected
+        scenario at that period (scenario one if none is named), after the matrix's.
     scenarios : iterable of str, optional
         Subset of ``('one', 'two')``; default both.
 
     Returns
     -------
     tuple of RunSpec
-        In matrix order.
+        In matrix order, then the other periods' runs in the order given.
 
     Raises
     ------
     ValueError
-        An unknown controller, period or scenario, or filters that leave no run (e.g.
-        scenario two, which has only T = 40 s, with T = 20 s).
+        An unknown controller or scenario, a period that is not a finite number > 0, or
+        filters that leave no run (e.g. scenario two, which has only T = 40 s in the
+        matrix, with T = 20 s).
     """
     if controllers is not None:
         controllers = set(controllers)
@@ -209,23 +251,32 @@ def select_runs(controllers=None, periods=None, scenarios=None):
         if bad:
             raise ValueError(f'unknown controller(s) {", ".join(bad)}: choose from '
                              f'{", ".join(CONTROLLER_KINDS)}')
+    named_scenarios = scenarios is not None
     if scenarios is not None:
         scenarios = set(scenarios)
         bad = sorted(scenarios - set(SCENARIOS))
         if bad:
             raise ValueError(f'unknown scenario(s) {", ".join(bad)}: choose from '
                              f'{", ".join(SCENARIOS)}')
+    other_periods = []
     if periods is not None:
-        periods = {float(p) for p in periods}
-        bad = sorted(periods - set(MATRIX_PERIODS_S))
+        periods = [float(p) for p in periods]
+        bad = [p for p in periods if not (math.isfinite(p) and p > 0.0)]
         if bad:
-            raise ValueError(
-                f'period(s) {", ".join(f"{p:g}" for p in bad)} s not in the run matrix: '
-                f'choose from {", ".join(f"{p:g}" for p in MATRIX_PERIODS_S)}')
+            raise ValueError(f'period(s) {", ".join(f"{p:g}" for p in bad)}: must be finite '
+                             'numbers > 0 [s]')
+        other_periods = list(dict.fromkeys(p for p in periods if p not in MATRIX_PERIODS_S))
+        periods = {p for p in periods if p in MATRIX_PERIODS_S}
     runs = tuple(r for r in PAPER_MATRIX
                  if (controllers is None or r.controller in controllers)
                  and (periods is None or r.period_s in periods)
                  and (scenarios is None or r.scenario in scenarios))
+    kinds = [k for k in CONTROLLER_KINDS if controllers is None or k in controllers]
+    for period in other_periods:
+        for scenario in SCENARIOS:
+            if (scenario in scenarios) if named_scenarios else scenario == 'one':
+                payload = SCENARIO_TWO_PAYLOAD_KG if scenario == 'two' else 0.0
+                runs += tuple(RunSpec(kind, scenario, period, payload) for kind in kinds)
     if not runs:
         raise ValueError('no run of the matrix matches: scenario one has T = '
                          f'{", ".join(f"{p:g}" for p in SCENARIO_ONE_PERIODS_S)} s, scenario '

@@ -3,14 +3,22 @@
 Usage::
 
     trial --mode offline|lockstep|realtime --out DIR [--controller aitsm|itsm]
-          [--period 40|30|20] [--scenario one|two|excitation] [--aitsm-params PATH]
+          [--period T] [--scenario one|two|excitation] [--aitsm-params PATH]
           [--itsm-params PATH] [--sim-params PATH] [--jobs N] [--no-plots]
           [--excitation-duration S] [--excitation-band LOW,HIGH]
 
 ``--controller``, ``--period`` and ``--scenario`` may be repeated or given as comma lists;
 together they pick part of the eight-run matrix
 (:data:`aitsm_control.trials.scenarios.PAPER_MATRIX`),
-by default all of it.
+by default all of it. A ``--period`` outside the matrix (any T > 0) adds runs of scenario
+one at that period (of scenario two too, if it is named).
+
+``--sim-params`` may describe the paper's arm or, with ``model_file``, an arm given as an
+MJCF or URDF model (:mod:`aitsm_control.trials.sim_arm`): every run then simulates that arm
+through the plant interface (offline) or through the simulator node, the reference is the
+sinusoid about the arm's ``initial_positions`` on every joint, and scenario two (a payload
+only the paper's arm carries) is left out unless asked for, which is an error. The law's
+params file must name the model's joints (``joint_names``).
 
 ``--scenario excitation`` (not part of the matrix) records an exciting motion for
 ``identify``: each law tracks a band-limited multi-sine from the arm's start pose
@@ -61,7 +69,7 @@ import time
 from pathlib import Path
 
 from aitsm_control.core import CONTROLLER_KINDS, load_params_file, trial_metrics
-from aitsm_control.plant import load_simulator_params
+from aitsm_control.plant import ArmParams
 from aitsm_control.trials.offline import check_consistent, default_jobs, run_matrix
 from aitsm_control.trials.report import LABELS, write_report
 from aitsm_control.trials.scenarios import (
@@ -71,6 +79,7 @@ from aitsm_control.trials.scenarios import (
     RunSpec,
     select_runs,
 )
+from aitsm_control.trials.sim_arm import load_arm_params, make_run_plant
 
 PACKAGE = 'aitsm_control'
 MODES = ('offline', 'lockstep', 'realtime')
@@ -218,9 +227,9 @@ def build_parser():
                         help=f'law(s) to run: {", ".join(CONTROLLER_KINDS)}; repeatable or '
                              'comma list (default both)')
     parser.add_argument('--period', action='append', metavar='T',
-                        help='reference period(s) [s]: '
-                             f'{", ".join(f"{p:g}" for p in MATRIX_PERIODS_S)}; repeatable or '
-                             'comma list (default all)')
+                        help='reference period(s) [s], any > 0; repeatable or comma list '
+                             "(default the matrix's: "
+                             f'{", ".join(f"{p:g}" for p in MATRIX_PERIODS_S)})')
     parser.add_argument('--scenario', action='append', metavar='NAME',
                         help=f'scenario(s): {", ".join(SCENARIOS)}; repeatable or comma list '
                              f'(default both); {EXCITATION_SCENARIO}: a multi-sine for '
@@ -256,8 +265,8 @@ def _summary_line(record):
     m = record.meta
     entry_rmse = _quick_rmse(record)
     wall = m.get('run_wall_s', m.get('wall_time_s'))
-    line = (f'{record.name:18s} {LABELS[m["controller"]]:12s} RMSE '
-            f'{entry_rmse[0]:8.3f} / {entry_rmse[1]:8.3f} deg  '
+    rmse = ' / '.join(f'{x:8.3f}' for x in entry_rmse)
+    line = (f'{record.name:18s} {LABELS[m["controller"]]:12s} RMSE {rmse} deg  '
             f'({m["duration_s"]:g} s simulated in {wall:.1f} s')
     timing, counters = m.get('timing'), m.get('lockstep')
     if counters:
@@ -327,6 +336,22 @@ def _select(args, parser):
     return specs
 
 
+def _for_model_arm(specs, args, arm_params, path):
+    """The runs for a model-file arm: no payload, the sinusoid about its start pose."""
+    import numpy as np
+
+    if args.excitation:
+        raise ValueError(f'--scenario {EXCITATION_SCENARIO}: identify works on the paper arm '
+                         f'only, not on {arm_params.model_file}')
+    if args.scenario and any(s.payload_kg for s in specs):
+        raise ValueError(f'--scenario two: the arm of {path} carries no payload (only the '
+                         'paper arm has payload_kg)')
+    specs = tuple(s for s in specs if not s.payload_kg)
+    plant = make_run_plant(arm_params)
+    start_deg = np.degrees(getattr(plant, 'initial_positions', plant.measure()[0]))
+    return tuple(s.for_joints(plant.n_joints, offset_deg=start_deg) for s in specs)
+
+
 def _node_timing(records, wall):
     """Matrix-wide timing of a node mode, from the runs' bags."""
     out = {}
@@ -363,7 +388,9 @@ def main(argv=None):
             paths[kind] = given or find_config_file(DEFAULT_CONFIG_FILES[kind])
         paths['simulator'] = args.sim_params or find_config_file('simulator.yaml')
         controller_params = {kind: load_controller_params(paths[kind], kind) for kind in kinds}
-        arm_params = load_simulator_params(paths['simulator'])
+        arm_params = load_arm_params(paths['simulator'])
+        if not isinstance(arm_params, ArmParams):
+            specs = _for_model_arm(specs, args, arm_params, paths['simulator'])
         if args.excitation:
             from aitsm_control.identification.trial_runs import add_excitation_runs
 

@@ -1,0 +1,93 @@
+"""The simulated arm of a trial: what a simulator params file describes, for the runs.
+
+A simulator params file describes either the paper's 2-joint cable-driven arm
+(:class:`~aitsm_control.plant.ArmParams`, no ``model_file`` key) or an arm given as an MJCF
+or URDF model and simulated by MuJoCo
+(:class:`~aitsm_control.plant.model_params.ModelArmParams`, ``model_file`` relative to the
+params file). Both are frozen, picklable parameter sets with ``rate_hz``, ``control_dt``
+and ``to_mapping()``; :func:`make_run_plant` builds a fresh plant of either for one run.
+The trials pass these parameter sets around, never a joint count.
+
+This module never imports rclpy.
+"""
+
+from pathlib import Path
+
+from aitsm_control.core.params_file import load_params_file
+from aitsm_control.plant import ArmParams, FlexibleJointArm, load_simulator_params
+
+__all__ = ['is_model_file_arm', 'load_arm_params', 'make_run_plant']
+
+
+def is_model_file_arm(path):
+    """Whether the simulator params file at ``path`` sets ``model_file`` (False if it cannot
+    be read: :func:`load_arm_params` says why)."""
+    try:
+        return bool(load_params_file(path, 'simulator').get('model_file'))
+    except (OSError, ValueError):
+        return False
+
+
+def load_arm_params(path):
+    """The arm of a simulator params file.
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    ArmParams or ModelArmParams
+        The latter with ``model_file`` made absolute against the file's directory.
+
+    Raises
+    ------
+    FileNotFoundError, ValueError
+        A missing or malformed file, or bad parameters (the message names the file).
+    """
+    path = Path(path)
+    params = load_params_file(path, 'simulator')
+    if not params.get('model_file'):
+        return load_simulator_params(path)
+    from aitsm_control.plant.model_params import ModelArmParams
+
+    try:
+        return ModelArmParams.from_mapping(params, base_dir=path.resolve().parent)
+    except ValueError as exc:
+        raise ValueError(f'{path}: {exc}') from None
+
+
+def make_run_plant(arm_params, payload_kg=0.0, dt=None):
+    """A fresh plant of ``arm_params`` for one run, reset to its initial positions.
+
+    Parameters
+    ----------
+    arm_params : ArmParams or ModelArmParams
+    payload_kg : float [kg]
+        Tip payload of the paper's arm (replaces ``arm_params.payload_kg``); a model-file
+        arm carries none, so it must be 0 there.
+    dt : float [s], optional
+        Control period; default ``arm_params.control_dt``.
+
+    Returns
+    -------
+    aitsm_control.plant.Plant
+
+    Raises
+    ------
+    ValueError
+        A payload for a model-file arm, or a model that does not load or fit the parameters.
+    """
+    dt = arm_params.control_dt if dt is None else dt
+    if isinstance(arm_params, ArmParams):
+        plant = FlexibleJointArm(arm_params.replace(payload_kg=payload_kg), dt=dt)
+    else:
+        if payload_kg:
+            raise ValueError(f'payload {payload_kg:g} kg: the arm of {arm_params.model_file} '
+                             'carries no payload (only the paper arm has payload_kg); put it '
+                             'in the model')
+        from aitsm_control.plant.mujoco_arm import MujocoArm
+
+        plant = MujocoArm(arm_params, dt=dt)
+    plant.reset()
+    return plant
