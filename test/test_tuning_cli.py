@@ -244,7 +244,7 @@ def bad_sim(tmp_path):
     (['--robust', '1.5'], '--robust 1.5: must be in [0, 1)'),
     (['--replicas', '0'], '--replicas 0: must be at least 1'),
     (['--pick', 'best'], '--pick best: expected one of reference, cells, tracking'),
-    (['--period', '25'], 'period(s) 25 s not in the run matrix'),
+    (['--period', '0'], 'period(s) 0: must be finite numbers > 0'),
     (['--sim-params', 'missing.yaml'], 'params file not found: missing.yaml'),
     (['--sim-params', 'BAD_SIM'], ('sim.yaml: ', 'link_masses', '-1.2')),
     (['--aitsm-params', 'ITSM_FILE'], "controller_type is 'itsm', but it was given as the "

@@ -16,7 +16,8 @@ from pathlib import Path
 from aitsm_control.core.params_file import load_params_file
 from aitsm_control.plant import ArmParams, FlexibleJointArm, load_simulator_params
 
-__all__ = ['is_model_file_arm', 'load_arm_params', 'make_run_plant']
+__all__ = ['is_model_file_arm', 'load_arm_params', 'make_run_plant', 'runs_for_arm',
+           'run_metrics_for']
 
 
 def is_model_file_arm(path):
@@ -91,3 +92,63 @@ def make_run_plant(arm_params, payload_kg=0.0, dt=None):
         plant = MujocoArm(arm_params, dt=dt)
     plant.reset()
     return plant
+
+
+def runs_for_arm(specs, arm_params, payload_named=False):
+    """The runs ``specs`` as the arm of ``arm_params`` can run them.
+
+    The paper's arm runs them as they are. A model-file arm carries no payload, so runs with
+    one are left out (an error if they were asked for by name, ``payload_named``), and every
+    run gets one amplitude per joint and the sinusoid's offset at the arm's
+    ``initial_positions``, so that the reference starts where the arm is held.
+
+    Parameters
+    ----------
+    specs : sequence of RunSpec
+    arm_params : ArmParams or ModelArmParams
+    payload_named : bool
+        Scenario two (the payload) was asked for explicitly.
+
+    Returns
+    -------
+    tuple of RunSpec
+
+    Raises
+    ------
+    ValueError
+        A payload asked for on a model-file arm, or no run left.
+    """
+    import numpy as np
+
+    specs = tuple(specs)
+    if isinstance(arm_params, ArmParams):
+        return specs
+    if payload_named and any(s.payload_kg for s in specs):
+        raise ValueError(f'scenario two: the arm of {arm_params.model_file} carries no '
+                         'payload (only the paper arm has payload_kg)')
+    specs = tuple(s for s in specs if not s.payload_kg)
+    if not specs:
+        raise ValueError('no run left: a model-file arm runs scenario one only')
+    plant = make_run_plant(arm_params)
+    start_deg = np.degrees(plant.initial_positions)
+    return tuple(s.for_joints(plant.n_joints, offset_deg=start_deg) for s in specs)
+
+
+def run_metrics_for(arm_params):
+    """``run_metrics(spec, controller_params, arm_params) -> dict`` for this kind of arm.
+
+    The paper's arm: the compiled closed loop
+    (:func:`aitsm_control.simulation.closed_loop.run_metrics`). A model-file arm: the
+    closed loop of the law and the MuJoCo plant
+    (:func:`aitsm_control.simulation.mujoco_loop.run_metrics`) where the package has it,
+    else :func:`aitsm_control.tuning.evaluation.offline_metrics`, the per-tick loop of
+    the law's ``step`` and the plant (same definitions, slower).
+    """
+    if isinstance(arm_params, ArmParams):
+        from aitsm_control.simulation.closed_loop import run_metrics
+        return run_metrics
+    try:
+        from aitsm_control.simulation.mujoco_loop import run_metrics
+    except ImportError:
+        from aitsm_control.tuning.evaluation import offline_metrics as run_metrics
+    return run_metrics

@@ -79,7 +79,7 @@ from aitsm_control.trials.scenarios import (
     RunSpec,
     select_runs,
 )
-from aitsm_control.trials.sim_arm import load_arm_params, make_run_plant
+from aitsm_control.trials.sim_arm import load_arm_params, runs_for_arm
 
 PACKAGE = 'aitsm_control'
 MODES = ('offline', 'lockstep', 'realtime')
@@ -338,18 +338,13 @@ def _select(args, parser):
 
 def _for_model_arm(specs, args, arm_params, path):
     """The runs for a model-file arm: no payload, the sinusoid about its start pose."""
-    import numpy as np
-
     if args.excitation:
         raise ValueError(f'--scenario {EXCITATION_SCENARIO}: identify works on the paper arm '
                          f'only, not on {arm_params.model_file}')
-    if args.scenario and any(s.payload_kg for s in specs):
-        raise ValueError(f'--scenario two: the arm of {path} carries no payload (only the '
-                         'paper arm has payload_kg)')
-    specs = tuple(s for s in specs if not s.payload_kg)
-    plant = make_run_plant(arm_params)
-    start_deg = np.degrees(getattr(plant, 'initial_positions', plant.measure()[0]))
-    return tuple(s.for_joints(plant.n_joints, offset_deg=start_deg) for s in specs)
+    try:
+        return runs_for_arm(specs, arm_params, payload_named=bool(args.scenario))
+    except ValueError as exc:
+        raise ValueError(f'{path}: {exc}') from None
 
 
 def _node_timing(records, wall):

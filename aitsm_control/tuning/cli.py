@@ -47,10 +47,10 @@ from pathlib import Path
 import yaml
 
 from ..core import CONTROLLER_KINDS, SPECS, make_gains
-from ..plant import load_simulator_params
 from ..trials.offline import default_jobs
 from ..trials.report import LABELS
 from ..trials.scenarios import MATRIX_PERIODS_S, SCENARIOS
+from ..trials.sim_arm import load_arm_params
 from ..trials.trial import DEFAULT_CONFIG_FILES, find_config_file, load_controller_params
 from . import outputs
 from .evaluation import PENALTY, evaluate, nudged_spread, robust_arms, scenario_set
@@ -243,15 +243,12 @@ def _prepare(args):
         raise UsageError(str(exc)) from None
     periods = _split(args.period, float, '--period') or None
     scenarios = _split(args.scenario) or None
-    try:
-        specs = {kind: scenario_set(kind, periods, scenarios, args.run_scale)
-                 for kind in CONTROLLER_KINDS}
-    except ValueError as exc:
-        raise UsageError(str(exc)) from None
     paths = {}
     try:
         paths['simulator'] = args.sim_params or find_config_file('simulator.yaml')
-        arm = load_simulator_params(paths['simulator'])
+        arm = load_arm_params(paths['simulator'])
+        specs = {kind: scenario_set(kind, periods, scenarios, args.run_scale, arm)
+                 for kind in CONTROLLER_KINDS}
         base = {}
         for kind in CONTROLLER_KINDS:
             paths[kind] = getattr(args, f'{kind}_params') or \
@@ -274,8 +271,11 @@ def _prepare(args):
         except SpaceError as exc:
             raise UsageError(str(exc)) from None
     _check_out(args.out)
-    arms = robust_arms(arm, args.robust, args.robust_arms if args.robust > 0 else 0,
-                       args.robust_seed)
+    try:
+        arms = robust_arms(arm, args.robust, args.robust_arms if args.robust > 0 else 0,
+                           args.robust_seed)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
     return argparse.Namespace(laws=laws, workers=workers, pick=pick, specs=specs, arm=arm,
                               arms=arms, base=base, spaces=spaces, paths=paths)
 
@@ -286,7 +286,10 @@ def _scenario_text(specs):
 
 
 def _arms_text(arms, spread, replicas=1):
-    if len(arms) == 1:
+    model_file = getattr(arms[0][0], 'model_file', None)
+    if model_file:
+        text = f'the simulated arm of {model_file}'
+    elif len(arms) == 1:
         text = 'the simulated arm'
     else:
         text = (f'the simulated arm and {len(arms) - 1} arms with masses, friction, cable '

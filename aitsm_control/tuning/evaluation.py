@@ -46,11 +46,13 @@ ROBUST_FIELDS = ('link_masses', 'coulomb_friction', 'viscous_friction', 'cable_s
 
 
 def _run_metrics():
-    """The compiled closed loop's ``run_metrics``, else the per-tick offline run."""
-    try:
-        from ..simulation.closed_loop import run_metrics
-    except ImportError:  # pragma: no cover - before the compiled loop
-        return offline_metrics
+    """``run_metrics(spec, params, arm)`` by the kind of arm: the compiled closed loop for
+    the paper's, the MuJoCo closed loop (or the per-tick offline run) for a model file's
+    (:func:`aitsm_control.trials.sim_arm.run_metrics_for`)."""
+    from ..trials.sim_arm import run_metrics_for
+
+    def run_metrics(spec, controller_params, arm_params):
+        return run_metrics_for(arm_params)(spec, controller_params, arm_params)
     return run_metrics
 
 
@@ -61,13 +63,13 @@ def offline_metrics(spec, controller_params, arm_params):
     ----------
     spec : RunSpec
     controller_params : mapping
-    arm_params : ArmParams
+    arm_params : ArmParams or ModelArmParams
 
     Returns
     -------
     dict
         ``rmse_deg``, ``maxe_deg``, ``chattering`` [N m], ``effort_rms`` [N m],
-        ``saturated_fraction``: (2,) ndarrays over the metric window; ``finite``,
+        ``saturated_fraction``: (n,) ndarrays over the metric window; ``finite``,
         ``diverged`` (bool), ``ticks`` (int).
     """
     from ..core import trial_metrics
@@ -88,7 +90,7 @@ def offline_metrics(spec, controller_params, arm_params):
     return metrics
 
 
-def scenario_set(kind, periods=None, scenarios=None, period_scale=None):
+def scenario_set(kind, periods=None, scenarios=None, period_scale=None, arm_params=None):
     """The runs of the paper's matrix for one law, optionally with every period scaled.
 
     Parameters
@@ -96,18 +98,26 @@ def scenario_set(kind, periods=None, scenarios=None, period_scale=None):
     kind : {'aitsm', 'itsm'}
     periods, scenarios : iterable, optional
         Filters of :func:`~aitsm_control.trials.scenarios.select_runs` (default: all:
-        T = 40, 30, 20 s with no payload and 0.5 kg at T = 40 s).
+        T = 40, 30, 20 s with no payload and 0.5 kg at T = 40 s; any other period T > 0
+        adds runs at it).
     period_scale : float, optional
         Multiply the period of every run (short runs for tests; not the paper's runs).
+    arm_params : ArmParams or ModelArmParams, optional
+        The arm the runs are for (:func:`aitsm_control.trials.sim_arm.runs_for_arm`): a
+        model-file arm runs no payload and tracks about its start pose.
 
     Returns
     -------
     tuple of RunSpec
     """
+    from ..trials.sim_arm import runs_for_arm
+
     specs = select_runs([kind], periods, scenarios)
     if period_scale is not None:
         specs = tuple(dataclasses.replace(s, period_s=s.period_s * float(period_scale))
                       for s in specs)
+    if arm_params is not None:
+        specs = runs_for_arm(specs, arm_params, payload_named=scenarios is not None)
     return specs
 
 
@@ -129,10 +139,20 @@ def robust_arms(arm_params, spread, count, seed=0):
     -------
     list of (ArmParams, dict)
         Each arm with its factors ``{field: [f1, f2]}`` (empty for the arm itself).
+
+    Raises
+    ------
+    ValueError
+        A spread for an arm of a model file: :data:`ROBUST_FIELDS` are the paper arm's.
     """
+    from ..plant import ArmParams
+
     arms = [(arm_params, {})]
     if spread <= 0.0 or count <= 0:
         return arms
+    if not isinstance(arm_params, ArmParams):
+        raise ValueError(f'--robust perturbs the paper arm ({", ".join(ROBUST_FIELDS)}); the '
+                         f'arm of {arm_params.model_file} has its dynamics in the model')
     rng = np.random.default_rng(seed)
     for _ in range(count):
         factors = {name: rng.uniform(1.0 - spread, 1.0 + spread, 2).tolist()

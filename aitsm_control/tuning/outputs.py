@@ -177,6 +177,8 @@ def pick_point(trials, rule, reference_smoothness=None, reference_runs=None):
         best = min(front, key=lambda t: (t.values[1], t.values[0]))
         return best, 'the smoothest point of the front (--pick smoothness)'
     limit = arg if name == 'chattering' else reference_smoothness
+    if limit is None:  # the reference failed on these runs (e.g. another arm's base gains)
+        return None, 'no reference chattering index to compare with (--pick reference)'
     what = (f'chattering index <= {limit:.4g} N m (--pick chattering={limit:g})'
             if name == 'chattering' else
             f"chattering index no higher than the paper-gain Controller 2's, "
@@ -258,17 +260,21 @@ def header_lines(kind, trial, why, study_text, scenario_text, arms_text, referen
 # ----------------------------------------------------------------------------- re-runs
 
 
-def _run_record():
-    try:
-        from ..simulation.closed_loop import run_record
-    except ImportError:  # pragma: no cover - before the compiled loop
-        from ..trials.offline import run_offline as run_record
+def _run_record(arm_params=None):
+    """The full-record run for the kind of arm: the compiled closed loop for the paper's,
+    the per-tick offline run (the same loop ``trial`` runs) for a model file's."""
+    from ..plant import ArmParams
+
+    if arm_params is not None and not isinstance(arm_params, ArmParams):
+        from ..trials.offline import run_offline
+        return run_offline
+    from ..simulation.closed_loop import run_record
     return run_record
 
 
 def _record_job(job):
     spec, params, arm = job
-    return _run_record()(spec, params, arm)
+    return _run_record(arm)(spec, params, arm)
 
 
 def rerun_matrix(gain_sets, specs_by_kind, arm_params, jobs=1):
@@ -278,7 +284,7 @@ def rerun_matrix(gain_sets, specs_by_kind, arm_params, jobs=1):
     ----------
     gain_sets : mapping of (kind, which) to params mapping
     specs_by_kind : mapping of kind to sequence of RunSpec
-    arm_params : ArmParams
+    arm_params : ArmParams or ModelArmParams
     jobs : int
         Worker processes.
 
@@ -396,12 +402,13 @@ def comparison_markdown(runs_by_set, level=3, sets=GAIN_SETS, metrics=COMPARISON
     h = '#' * level
     cells = _cells(runs_by_set)
     sets = [key for key in sets if key in runs_by_set]
+    joints = range(_n_joints(runs_by_set))
     lines = []
     for key, title, unit in metrics:
         lines += [f'{h} {title} ({unit}), metric window', '',
                   '| gains | joint | ' + ' | '.join(_cell_title(c) for c in cells) + ' |',
                   '| --- | --- |' + ' --- |' * len(cells)]
-        for joint in (0, 1):
+        for joint in joints:
             for s in sets:
                 row = [set_label(*s), str(joint + 1)]
                 for cell in cells:
@@ -412,6 +419,13 @@ def comparison_markdown(runs_by_set, level=3, sets=GAIN_SETS, metrics=COMPARISON
         lines.append('')
     lines += target_lines(runs_by_set)
     return '\n'.join(lines) + '\n'
+
+
+def _n_joints(runs_by_set):
+    """Joints of the runs' per-joint metrics (2, the paper's arm's, if there are none)."""
+    counts = [len(run['rmse_deg']) for runs in runs_by_set.values() for run in runs
+              if run.get('rmse_deg') is not None]
+    return max(counts, default=2)
 
 
 def target_lines(runs_by_set):
@@ -425,7 +439,7 @@ def target_lines(runs_by_set):
         a, c = _find(tuned, cell), _find(ref, cell)
         if a is None or c is None:
             continue
-        for j in (0, 1):
+        for j in range(min(len(a['rmse_deg']), len(c['rmse_deg']))):
             total += 1
             ra, rc = a['rmse_deg'][j], c['rmse_deg'][j]
             ca, cc = a['chattering'][j], c['chattering'][j]
@@ -604,11 +618,13 @@ def plot_errors(path, records_by_set):
             cell = (r.meta['scenario'], float(r.meta['period_s']), float(r.meta['payload_kg']))
             if cell not in cells:
                 cells.append(cell)
-    fig, axes = _figure(len(cells), 2, 'Tracking errors over the metric window, paper '
+    n_joints = max((r.series['q'].shape[1] for records in records_by_set.values()
+                    for r in records), default=2)
+    fig, axes = _figure(len(cells), n_joints, 'Tracking errors over the metric window, paper '
                         'against tuned gains', 6.0, 2.4)
     styles = {'paper': dict(linestyle='--', alpha=0.7), 'tuned': dict(linestyle='-')}
     for row, cell in enumerate(cells):
-        for joint in (0, 1):
+        for joint in range(n_joints):
             ax = axes[row, joint]
             for (kind, which), records in records_by_set.items():
                 for r in records:
@@ -627,7 +643,7 @@ def plot_errors(path, records_by_set):
             ax.grid(True, alpha=0.3)
             if row == 0:
                 ax.legend(fontsize='x-small', loc='upper right')
-    for joint in (0, 1):
+    for joint in range(n_joints):
         axes[-1, joint].set_xlabel('time (s)')
     fig.savefig(path, dpi=100)
 
