@@ -140,7 +140,7 @@ def run_metrics_for(arm_params):
     The paper's arm: the compiled closed loop
     (:func:`aitsm_control.simulation.closed_loop.run_metrics`). A model-file arm: the
     closed loop of the law and the MuJoCo plant
-    (:func:`aitsm_control.simulation.mujoco_loop.run_metrics`) where the package has it,
+    (:func:`aitsm_control.simulation.plant_loop.run_plant_metrics`) where the package has it,
     else :func:`aitsm_control.tuning.evaluation.offline_metrics`, the per-tick loop of
     the law's ``step`` and the plant (same definitions, slower).
     """
@@ -148,7 +148,7 @@ def run_metrics_for(arm_params):
         from aitsm_control.simulation.closed_loop import run_metrics
         return run_metrics
     try:
-        from aitsm_control.simulation.mujoco_loop import run_metrics
+        from aitsm_control.simulation.plant_loop import run_plant_metrics as run_metrics
     except ImportError:
         from aitsm_control.tuning.evaluation import offline_metrics as run_metrics
     return run_metrics
