@@ -184,3 +184,58 @@ def test_no_driver_fails(domain):
     assert code == 1, out
     assert rows(out)['joint_states publisher'] == FAIL
     assert time.monotonic() - t0 < 60
+
+
+# ---------------------------------------------------------------------- a model-file arm
+MODELS = REPO / 'test' / 'models'
+PLANAR3 = MODELS / 'simulator_planar3.yaml'
+PLANAR3_JOINTS = ('joint1', 'joint2', 'joint3')
+
+
+def test_the_mujoco_simulator_conforms_in_real_time(domain, tmp_path):
+    # The 3-joint arm of a model file: its joint names, three values per array.
+    with node_process(domain, tmp_path, 'aitsm_control.nodes.simulator', '--params-file',
+                      PLANAR3):
+        for _ in range(3):
+            code, out = conformance(domain, '--command-test', '--duration', '2',
+                                    '--discovery-timeout', '30', '--joint-names',
+                                    *PLANAR3_JOINTS)
+            failed = {k for k, v in rows(out).items() if v == FAIL}
+            if code == 0 or not failed <= TIMING_ROWS:
+                break
+    skip_if_overloaded(code, out)
+    assert code == 0, out
+    assert set(rows(out).values()) == {PASS}, out
+    assert str(list(PLANAR3_JOINTS)) in out
+
+
+@pytest.mark.slow
+def test_the_mujoco_simulator_conforms_in_lockstep(domain, tmp_path):
+    # Lockstep: the simulator steps on the controller's commands and publishes /clock; the
+    # checker runs on that clock and only listens (its test commands would fight the
+    # controller's).
+    procs = RunProcesses('', domain, tmp_path, cwd=REPO)
+    procs.start('simulator', 'aitsm_control.nodes.simulator',
+                ['--params-file', str(PLANAR3), '-p', 'lockstep:=true',
+                 '-p', 'start_subscribers:=1'])
+    procs.start('controller', 'aitsm_control.nodes.controller',
+                ['--params-file', str(MODELS / 'aitsm_planar3.yaml'), '-p', 'trigger:=state',
+                 '-p', 'use_sim_time:=true',
+                 '-p', 'qos_overrides./joint_states.subscription.reliability:=reliable'])
+    try:
+        for _ in range(3):
+            code, out = conformance(domain, '--duration', '2', '--discovery-timeout', '30',
+                                    '--joint-names', *PLANAR3_JOINTS, '--ros-args', '-p',
+                                    'use_sim_time:=true', timeout=300)
+            failed = {k for k, v in rows(out).items() if v == FAIL}
+            if code == 0 or not failed <= TIMING_ROWS:
+                break
+    finally:
+        codes = procs.stop_all(grace_s={'controller': 15.0, 'simulator': 15.0})
+    skip_if_overloaded(code, out)
+    assert code == 0, out
+    r = rows(out)
+    assert r['command: joint_commands'] == SKIP, out   # not asked for
+    assert {v for k, v in r.items() if not k.startswith('command:')} == {PASS}, out
+    assert 'from stamps' in out and str(list(PLANAR3_JOINTS)) in out
+    assert set(codes.values()) == {0}, codes
