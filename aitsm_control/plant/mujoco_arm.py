@@ -189,29 +189,59 @@ def _actuated_joints(model: mujoco.MjModel, path: str, urdf: bool):
 
 
 # ---------------------------------------------------------------------- kernels
-@njit(cache=True)
-def _drive(qpos, qvel, qfrc, qadr, vadr, u, phi, dphi, kp, kd, tau_s, d0, amp, omega, t,
-           elastic):
-    """Write the joint torque of one substep into ``qfrc``: ``drive - tau_d(t)`` with the
-    drive ``u`` (rigid) or the cable torque ``tau_s`` of eq. (3) at the current state."""
-    for j in range(qadr.shape[0]):
-        if elastic:
-            ts = kp[j] * (phi[j] - qpos[qadr[j]]) + kd[j] * (dphi[j] - qvel[vadr[j]])
-            tau_s[j] = ts
-        else:
-            ts = u[j]
-        td = d0[j]
-        if amp[j] != 0.0:
-            td += amp[j] * math.sin(omega[j] * t)
-        qfrc[vadr[j]] = ts - td
+# Rows of the packed per-joint arrays the kernels take (fewer arrays: a cheaper call).
+_ADR_QPOS, _ADR_DOF = 0, 1
+_P_KP, _P_KD, _P_D0, _P_AMP, _P_OMEGA, _P_INERTIA, _P_DAMPING = range(7)
+_S_PHI, _S_DPHI, _S_TAU_S, _S_U = range(4)
 
 
 @njit(cache=True)
-def _advance_motor(h, u, tau_s, phi, dphi, inertia, damping):
-    """One symplectic Euler step of eq. (1) with the cable torque of the step's start."""
-    for j in range(phi.shape[0]):
-        dphi[j] += h * (u[j] - damping[j] * dphi[j] - tau_s[j]) / inertia[j]
-        phi[j] += h * dphi[j]
+def _apply(cmd, lim, buf, slot_in, slot_out, js, qfrc, adr, jp, write_qfrc):
+    """Clamp the command, push it into the delay line, pop the applied torque into
+    ``js[_S_U]``; with ``write_qfrc`` also write ``u - d_0`` as the joint torque of the whole
+    period. Returns -1, or the index of the first command that is not finite (then nothing
+    was changed)."""
+    n = cmd.shape[0]
+    for j in range(n):
+        if not math.isfinite(cmd[j]):
+            return j
+    for j in range(n):
+        buf[slot_in, j] = min(max(cmd[j], -lim[j]), lim[j])
+    for j in range(n):
+        u = buf[slot_out, j]
+        js[_S_U, j] = u
+        if write_qfrc:
+            qfrc[adr[_ADR_DOF, j]] = u - jp[_P_D0, j]
+    return -1
+
+
+@njit(cache=True)
+def _substep(qpos, qvel, qfrc, adr, jp, js, h, t, elastic, advance, drive):
+    """The arm's side of one MuJoCo substep.
+
+    With ``advance`` (elastic transmission, after ``mj_step``): one symplectic Euler step of
+    the motors, eq. (1), with the cable torque of the substep's start. With ``drive``:
+    write the joint torque of the next substep, starting at ``t``, into ``qfrc``: the
+    applied torque (rigid) or the cable torque of eq. (3) at the current state (elastic),
+    less the disturbance ``tau_d(t)``.
+    """
+    for j in range(adr.shape[1]):
+        if advance:
+            dphi = js[_S_DPHI, j] + h * (js[_S_U, j] - jp[_P_DAMPING, j] * js[_S_DPHI, j]
+                                         - js[_S_TAU_S, j]) / jp[_P_INERTIA, j]
+            js[_S_DPHI, j] = dphi
+            js[_S_PHI, j] += h * dphi
+        if drive:
+            if elastic:
+                ts = (jp[_P_KP, j] * (js[_S_PHI, j] - qpos[adr[_ADR_QPOS, j]])
+                      + jp[_P_KD, j] * (js[_S_DPHI, j] - qvel[adr[_ADR_DOF, j]]))
+                js[_S_TAU_S, j] = ts
+            else:
+                ts = js[_S_U, j]
+            td = jp[_P_D0, j]
+            if jp[_P_AMP, j] != 0.0:
+                td += jp[_P_AMP, j] * math.sin(jp[_P_OMEGA, j] * t)
+            qfrc[adr[_ADR_DOF, j]] = ts - td
 
 
 @njit(cache=True)
@@ -266,8 +296,10 @@ class MujocoArm:
         self._n = n
         self._m = model
         self._names = tuple(model.joint(int(j)).name for j in joints)
-        self._qadr = np.ascontiguousarray(model.jnt_qposadr[joints], dtype=np.int64)
-        self._vadr = np.ascontiguousarray(model.jnt_dofadr[joints], dtype=np.int64)
+        self._adr = np.ascontiguousarray([model.jnt_qposadr[joints], model.jnt_dofadr[joints]],
+                                         dtype=np.int64)
+        self._qadr = self._adr[_ADR_QPOS]
+        self._vadr = self._adr[_ADR_DOF]
         limits = params.per_joint('effort_limit', n)
         if limits is None:
             missing = [self._names[i] for i in range(n) if not np.isfinite(model_limits[i])]
@@ -278,20 +310,23 @@ class MujocoArm:
                     "the simulator parameter 'effort_limit'")
             limits = model_limits
         self._lim = np.ascontiguousarray(limits, dtype=np.float64)
-        self._d0 = params.per_joint('disturbance_torque', n)
-        self._amp = params.per_joint('disturbance_amplitude', n)
-        self._omega = 2.0 * math.pi * params.per_joint('disturbance_frequency_hz', n)
-        self._sinusoid = bool(np.any(self._amp != 0.0))
+        jp = np.zeros((7, n))
+        jp[_P_D0] = params.per_joint('disturbance_torque', n)
+        jp[_P_AMP] = params.per_joint('disturbance_amplitude', n)
+        jp[_P_OMEGA] = 2.0 * math.pi * params.per_joint('disturbance_frequency_hz', n)
+        sinusoid = bool(np.any(jp[_P_AMP] != 0.0))
         self._q_init = params.per_joint('initial_positions', n,
                                         default=model.qpos0[self._qadr])
         self._elastic = bool(params.elastic_transmission)
         if self._elastic:
-            self._inertia = params.per_joint('motor_inertia', n)
-            self._damping = params.per_joint('motor_damping', n)
-            self._kp = params.per_joint('cable_stiffness', n)
-            self._kd = params.per_joint('cable_damping', n)
-        else:
-            self._inertia = self._damping = self._kp = self._kd = np.zeros(n)
+            jp[_P_INERTIA] = params.per_joint('motor_inertia', n)
+            jp[_P_DAMPING] = params.per_joint('motor_damping', n)
+            jp[_P_KP] = params.per_joint('cable_stiffness', n)
+            jp[_P_KD] = params.per_joint('cable_damping', n)
+        self._jp = jp
+        self._inertia, self._kp = jp[_P_INERTIA], jp[_P_KP]
+        # rigid and no sinusoid: one torque for the whole period, one mj_step call
+        self._fused = not (self._elastic or sinusoid)
         self._delay = int(params.actuation_delay_ticks)
         self._res = math.radians(params.encoder_resolution_deg)
         self._std = float(params.position_noise_std)
@@ -301,12 +336,10 @@ class MujocoArm:
         self._qpos = self._d.qpos
         self._qvel = self._d.qvel
         self._qfrc = self._d.qfrc_applied
-        self._phi = np.zeros(n)
-        self._dphi = np.zeros(n)
-        self._tau_s = np.zeros(n)
-        self._cmd = np.zeros(n)
+        # motor angle and rate, cable torque of the substep, applied torque
+        self._js = np.zeros((4, n))
+        self._phi, self._dphi, self._u = self._js[_S_PHI], self._js[_S_DPHI], self._js[_S_U]
         self._buf = np.zeros((self._delay + 1, n))
-        self._u = np.zeros(n)
         self._noise = np.zeros(n)
         self._qm = np.zeros(n)
         self._dqm = np.zeros(n)
@@ -404,11 +437,6 @@ class MujocoArm:
             raise ValueError(f'{name}: bad value {a.tolist()!r}; must be finite')
         return a
 
-    def _draw_noise(self) -> None:
-        if self._std > 0.0:
-            self._rng.standard_normal(out=self._noise)
-            self._noise *= self._std
-
     # ------------------------------------------------------------------ API
     def reset(self, q0=None) -> None:
         """Put the arm at rest at ``q0`` (n,) [rad] (default ``initial_positions``), held by
@@ -427,49 +455,57 @@ class MujocoArm:
         self._tick = 0
         self._rng = np.random.default_rng(self._params.seed)
         self._noise[:] = 0.0
-        self._draw_noise()
+        if self._std > 0.0:
+            self._rng.standard_normal(out=self._noise)
+            self._noise *= self._std
         _measure(self._qpos, self._qadr, self._noise, self._res, self._qm, self._dqm,
                  self._dt, True)
 
     def step(self, tau) -> None:
         """Advance one control period with the command ``tau`` (n,) [N m], clamped to
-        ``effort_limit``, delayed by ``actuation_delay_ticks``, held over the period."""
+        ``effort_limit``, delayed by ``actuation_delay_ticks``, held over the period.
+
+        Raises ``ValueError`` for a wrong shape or a value that is not finite (then
+        nothing was changed)."""
         a = np.asarray(tau, dtype=np.float64)
         if a.shape != (self._n,):
             raise ValueError(f'tau: bad shape {a.shape}; expected ({self._n},)')
-        if not np.all(np.isfinite(a)):
-            raise ValueError(f'tau: bad value {a.tolist()!r}; must be finite')
-        u = self._u
-        if self._delay:
-            nbuf = self._delay + 1
-            np.clip(a, -self._lim, self._lim, out=self._buf[(self._tick + self._delay) % nbuf])
-            u[:] = self._buf[self._tick % nbuf]
+        self._advance(a)
+
+    def _advance(self, a: np.ndarray) -> None:
+        """:meth:`step` on a float64 (n,) array, the shape already checked."""
+        nbuf = self._delay + 1
+        bad = _apply(a, self._lim, self._buf, (self._tick + self._delay) % nbuf,
+                     self._tick % nbuf, self._js, self._qfrc, self._adr, self._jp,
+                     self._fused)
+        if bad >= 0:
+            raise ValueError(f'tau[{bad}]: bad value {a.tolist()!r}; must be finite')
+        if self._std > 0.0:
+            self._rng.standard_normal(out=self._noise)
+            self._noise *= self._std
+        if self._fused:
+            # The torque is constant over the period: one call steps all the substeps.
+            mujoco.mj_step(self._m, self._d, self._nsub)
         else:
-            np.clip(a, -self._lim, self._lim, out=u)
-        self._draw_noise()
-        self._integrate()
+            self._integrate()
         self._tick += 1
         _measure(self._qpos, self._qadr, self._noise, self._res, self._qm, self._dqm,
                  self._dt, False)
 
     def _integrate(self) -> None:
-        """Advance the true state by one control period with the applied torque ``_u``."""
-        m, d, h = self._m, self._d, self._h
+        """Advance the true state by one control period, substep by substep (elastic
+        transmission or sinusoidal disturbance), with the applied torque ``_u``."""
+        m, d, h, elastic = self._m, self._d, self._h, self._elastic
+        qpos, qvel, qfrc, adr, jp, js = (self._qpos, self._qvel, self._qfrc, self._adr,
+                                         self._jp, self._js)
         t0 = self._tick * self._dt
-        args = (self._qpos, self._qvel, self._qfrc, self._qadr, self._vadr, self._u,
-                self._phi, self._dphi, self._kp, self._kd, self._tau_s, self._d0,
-                self._amp, self._omega)
-        if not self._elastic and not self._sinusoid:
-            # The torque is constant over the period: one call steps all the substeps.
-            _drive(*args, t0, False)
-            mujoco.mj_step(m, d, self._nsub)
-            return
+        _substep(qpos, qvel, qfrc, adr, jp, js, h, t0, elastic, False, True)
+        last = self._nsub - 1
         for i in range(self._nsub):
-            _drive(*args, t0 + i * h, self._elastic)
             mujoco.mj_step(m, d)
-            if self._elastic:
-                _advance_motor(h, self._u, self._tau_s, self._phi, self._dphi,
-                               self._inertia, self._damping)
+            # the motors' step of this substep and the drive of the next, in one call
+            _substep(qpos, qvel, qfrc, adr, jp, js, h, t0 + (i + 1) * h, elastic, elastic,
+                     i < last)
 
     def measure(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Return copies of ``(q [rad], dq [rad/s], effort [N m])``, each (n,)."""
