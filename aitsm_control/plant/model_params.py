@@ -26,7 +26,8 @@ import numpy as np
 from ..core.schema import BOOL, INTEGER, PER_JOINT, SCALAR, STRING, ParamSpec, format_value
 from .params import IGNORED_KEYS
 
-__all__ = ['MODEL_ARM_PARAMS', 'ModelArmParams', 'TRANSMISSION_KEYS']
+__all__ = ['MODEL_ARM_PARAMS', 'ModelArmParams', 'TRANSMISSION_KEYS', 'check_timestep',
+           'model_arm_table_markdown']
 
 #: The per-joint keys of the elastic transmission, all required when it is on.
 TRANSMISSION_KEYS = ('motor_inertia', 'motor_damping', 'cable_stiffness', 'cable_damping')
@@ -35,22 +36,29 @@ _POS = {'lower': 0.0, 'lower_open': True}
 _NONNEG = {'lower': 0.0}
 
 
-def _spec(name, kind, unit, description, default, **rule):
-    return ParamSpec(name, kind, unit, description, default=default, read_only=True, **rule)
+def _spec(name, kind, unit, description, default, note='', **rule):
+    return ParamSpec(name, kind, unit, description, default=default, note=note, read_only=True,
+                     **rule)
+
+
+_FROM_MODEL = "[] = the model's"
+_WITH_TRANSMISSION = 'required with elastic_transmission'
 
 
 #: The schema of a model-file arm, in the order of ``config/simulator_panda.yaml``. A
-#: per-joint default of one number means every joint; ``None`` means "from the model".
+#: per-joint default of one number means every joint; ``[]`` means "from the model" (or,
+#: for the transmission, not set).
 MODEL_ARM_PARAMS = (
     _spec('model_file', STRING, '-', 'MJCF (.xml) or URDF (.urdf) model of the arm, absolute '
           'or relative to the params file.', ''),
     _spec('rate_hz', SCALAR, 'Hz', 'Control rate (1 / control period): one plant step and one '
           'joint_states sample per period.', 1000.0, **_POS),
-    _spec('timestep', SCALAR, 's', "MuJoCo integration step; 0 = the model's (option "
-          'timestep; a URDF without <mujoco><option> has 0.002).', 0.0, **_NONNEG,
+    _spec('timestep', SCALAR, 's', "MuJoCo integration step; 0 = the model's (its option "
+          "timestep; a URDF without one has MuJoCo's 0.002).", 0.0, **_NONNEG,
           rule='divides 1/rate_hz'),
     _spec('effort_limit', PER_JOINT, 'N*m', "Clamp of the applied torque; default the model's "
-          '(motor ctrlrange x gear, forcerange, actuatorfrcrange, URDF effort).', None, **_POS),
+          '(motor ctrlrange x gear, forcerange, actuatorfrcrange, URDF effort).', [],
+          _FROM_MODEL, **_POS),
     _spec('encoder_resolution_deg', SCALAR, 'deg', 'Encoder quantization on the joint side; '
           '0 = off.', 0.045, **_NONNEG),
     _spec('position_noise_std', SCALAR, 'rad', 'Std of Gaussian position noise added before '
@@ -64,18 +72,19 @@ MODEL_ARM_PARAMS = (
     _spec('disturbance_frequency_hz', PER_JOINT, 'Hz', 'Frequency of the sinusoidal part of '
           'tau_d.', 0.0, **_NONNEG),
     _spec('initial_positions', PER_JOINT, 'rad', 'Initial joint positions q0, a static '
-          "equilibrium held by the gravity torque; default the model's qpos0.", None),
+          "equilibrium held by the gravity torque; default the model's qpos0.", [],
+          _FROM_MODEL),
     _spec('seed', INTEGER, '-', 'Seed of the measurement-noise generator.', 0, **_NONNEG),
     _spec('elastic_transmission', BOOL, '-', 'Drive each joint through a motor inertia behind '
           'a cable (eqs. (1), (3)) instead of applying the torque to the joint.', False),
     _spec('motor_inertia', PER_JOINT, 'kg*m^2', 'Reflected motor inertia I of eq. (1), joint '
-          'coordinates (elastic transmission).', None, **_POS),
+          'coordinates (elastic transmission).', [], _WITH_TRANSMISSION, **_POS),
     _spec('motor_damping', PER_JOINT, 'N*m*s/rad', 'Motor viscous damping d_m of eq. (1) '
-          '(elastic transmission).', None, **_NONNEG),
+          '(elastic transmission).', [], _WITH_TRANSMISSION, **_NONNEG),
     _spec('cable_stiffness', PER_JOINT, 'N*m/rad', 'Cable stiffness k_p of eq. (3) (elastic '
-          'transmission).', None, **_POS),
+          'transmission).', [], _WITH_TRANSMISSION, **_POS),
     _spec('cable_damping', PER_JOINT, 'N*m*s/rad', 'Cable damping k_d of eq. (3) (elastic '
-          'transmission).', None, **_NONNEG),
+          'transmission).', [], _WITH_TRANSMISSION, **_NONNEG),
 )
 
 _SPECS = {s.name: s for s in MODEL_ARM_PARAMS}
@@ -83,8 +92,9 @@ _PER_JOINT_KEYS = tuple(s.name for s in MODEL_ARM_PARAMS if s.kind == PER_JOINT)
 
 
 def _parse_per_joint(spec: ParamSpec, value):
-    """One number (every joint) or a list; return a float or a tuple of floats."""
-    if value is None:
+    """One number (every joint) or a list; return a float, a tuple of floats, or None for
+    ``None`` / ``[]`` (not set)."""
+    if value is None or (isinstance(value, (list, tuple)) and len(value) == 0):
         return None
     if isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool):
         try:
@@ -248,6 +258,13 @@ class ModelArmParams:
                 continue
             out[f.name] = list(v) if isinstance(v, tuple) else v
         return out
+
+
+def model_arm_table_markdown() -> str:
+    """docs/simulator.md's table of the model-file arm's keys (:data:`MODEL_ARM_PARAMS`)."""
+    from ..core.schema import markdown_table
+
+    return markdown_table(MODEL_ARM_PARAMS)
 
 
 def check_timestep(timestep: float, dt: float, model_file: str) -> int:

@@ -526,6 +526,23 @@ class MujocoArm:
         mujoco.mj_forward(self._m, aux)
         return (aux.qfrc_bias - aux.qfrc_passive)[self._vadr]
 
+    def mass_matrix(self, q=None) -> np.ndarray:
+        """Joint-space inertia of the actuated joints at ``q`` (n,) [rad], (n, n) [kg m^2].
+
+        MuJoCo's mass matrix (armature included) restricted to the actuated degrees of
+        freedom, the others at their current value. Default: the current q.
+        """
+        q = self.q if q is None else self._vector('q', q)
+        aux = self._aux
+        aux.qpos[:] = self._qpos
+        aux.qpos[self._qadr] = q
+        mujoco.mj_kinematics(self._m, aux)
+        mujoco.mj_comPos(self._m, aux)
+        mujoco.mj_crb(self._m, aux)
+        full = np.zeros((self._m.nv, self._m.nv))
+        mujoco.mj_fullM(self._m, aux, full)
+        return full[np.ix_(self._vadr, self._vadr)]
+
     def energy(self) -> float:
         """Mechanical energy [J]: MuJoCo's kinetic + potential (gravity, springs) energy
         of the model, plus, with the elastic transmission, the motors' kinetic and the
