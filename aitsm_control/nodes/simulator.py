@@ -264,7 +264,7 @@ class SimulatorNode(Node):
         for spec in specs:
             value = given.get(spec.name, spec.default)
             if spec.kind == PER_JOINT:
-                if value is None:
+                if value is None or (np.ndim(value) and not len(value)):  # from the model
                     value = from_plant.get(spec.name)
                     if value is None:
                         continue
