@@ -12,7 +12,7 @@ import pytest
 import rclpy
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
-from rcl_interfaces.srv import DescribeParameters, GetParameters, SetParameters
+from rcl_interfaces.srv import DescribeParameters, GetParameters, ListParameters, SetParameters
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -495,6 +495,91 @@ def test_bad_params_file_gives_a_clear_error(domain, tmp_path, text, code, words
     proc.popen.wait(60)
     out = proc.text()
     assert procs.stop('simulator') == code, out
+    for w in words:
+        assert w in out, out
+    assert 'Traceback' not in out
+
+
+# ---------------------------------------------------------------------- a model-file arm
+MODELS = REPO / 'test' / 'models'
+
+
+def test_a_relative_model_file_is_relative_to_the_params_file_that_sets_it(tmp_path):
+    from aitsm_control.nodes.simulator_parameters import model_file_base_dir
+
+    sets = tmp_path / 'a' / 'sets.yaml'
+    other = tmp_path / 'b' / 'other.yaml'
+    sets.parent.mkdir()
+    other.parent.mkdir()
+    sets.write_text('/**/simulator:\n  ros__parameters:\n    model_file: arm.xml\n')
+    other.write_text('/**/simulator:\n  ros__parameters:\n    seed: 3\n')
+    cwd = tmp_path / 'cwd'
+    assert model_file_base_dir(['sim'], cwd=cwd) == cwd
+    assert model_file_base_dir(['sim', '--ros-args', '--params-file', str(sets),
+                                '--params-file', str(other)], cwd=cwd) == sets.parent
+    # A relative params file path is relative to the working directory.
+    assert model_file_base_dir(['sim', '--ros-args', '--params-file', 'a/sets.yaml'],
+                               cwd=tmp_path) == sets.parent
+    # -p model_file:=... after it: relative to the working directory.
+    assert model_file_base_dir(['sim', '--ros-args', '--params-file', str(sets), '-p',
+                                'model_file:=x.xml'], cwd=cwd) == cwd
+    # A file for another node does not set it.
+    assert model_file_base_dir(['sim', '--ros-args', '--params-file', str(sets)],
+                               node_name='controller', cwd=cwd) == cwd
+
+
+@pytest.mark.slow
+def test_a_model_file_arm_publishes_the_models_joints_held_by_their_gravity_torque(
+        domain, tmp_path):
+    # test/models/simulator_planar3.yaml names planar3.xml relative to itself; the node runs
+    # in the repository's root.
+    from aitsm_control.plant import make_plant
+
+    plant = make_plant(MODELS / 'simulator_planar3.yaml')
+    with Sim(domain, tmp_path, params_file=MODELS / 'simulator_planar3.yaml') as sim, \
+            Probe(domain) as probe:
+        probe.wait_started(sim)
+        probe.spin_for(0.3)
+        last = probe.col.last
+        assert list(last.name) == ['joint1', 'joint2', 'joint3'], sim.output()
+        # Held until the first command: the measured start pose, the holding torque g(q0).
+        q, _, effort = plant.measure()
+        np.testing.assert_allclose(last.position, q, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(last.effort, effort, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(effort, plant.gravity_torque(), rtol=1e-12, atol=1e-12)
+        # The effort limit is the model's; a payload is not a parameter of this arm.
+        got = probe.call(GetParameters, '/simulator/get_parameters',
+                         GetParameters.Request(names=['effort_limit', 'initial_positions']))
+        assert list(got.values[0].double_array_value) == [30.0, 20.0, 10.0]
+        assert list(got.values[1].double_array_value) == [0.2, -0.3, 0.1]
+        listed = probe.call(ListParameters, '/simulator/list_parameters',
+                            ListParameters.Request()).result.names
+        assert 'model_file' in listed and 'payload_kg' not in listed, listed
+        assert sim.stop() == 0, sim.output()
+    assert "simulating model 'planar3.xml', joints ['joint1', 'joint2', 'joint3']" \
+        in sim.output()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('model, words', [
+    ('missing.xml', ['missing.xml', 'no such file']),
+    ('broken.xml', ['broken.xml', 'MuJoCo cannot load the model']),
+])
+def test_a_missing_or_broken_model_file_exits_2_and_publishes_nothing(domain, tmp_path,
+                                                                       model, words):
+    (tmp_path / 'broken.xml').write_text('<mujoco><worldbody><body></mujoco>\n')
+    params = tmp_path / 'arm.yaml'
+    params.write_text(f'/**/simulator:\n  ros__parameters:\n    model_file: {model}\n')
+    with Probe(domain) as probe:
+        procs = RunProcesses('', domain, tmp_path, cwd=REPO)
+        proc = procs.start('simulator', 'aitsm_control.nodes.simulator',
+                           ['--params-file', params])
+        proc.popen.wait(60)
+        probe.spin_for(0.5)
+        out = proc.text()
+        assert procs.stop('simulator') == 2, out
+        assert not probe.col.samples
+    assert 'bad model file' in out and str(tmp_path) in out, out
     for w in words:
         assert w in out, out
     assert 'Traceback' not in out

@@ -188,10 +188,11 @@ def model_file_base_dir(argv, node_name='simulator', cwd=None):
             i += 1
             continue
         if arg == '--params-file' and i + 1 < len(argv):
-            path = Path(argv[i + 1])
+            path = Path(argv[i + 1]).expanduser()
+            path = path if path.is_absolute() else base / path
             try:
                 if 'model_file' in load_params_file(path, node_name):
-                    found = (path if path.is_absolute() else base / path).parent
+                    found = path.parent
             except (OSError, ValueError):
                 pass  # rclpy reports an unreadable params file itself
             i += 2
