@@ -275,3 +275,29 @@ def test_realtime_run_of_scenario_one_reports_its_timing(tmp_path, capsys):
     assert all(np.isfinite(run['rmse_deg']))
     report = (out / 'report.md').read_text()
     assert '## Loop timing per run' in report and 'one_aitsm_T20' in report
+
+
+@pytest.mark.slow
+def test_a_model_file_arm_in_lockstep_equals_offline_to_the_last_bit(tmp_path):
+    # The 3-joint MuJoCo arm of test/models: through the simulator node (no payload_kg
+    # given, joints from the model) and offline through the plant interface.
+    from aitsm_control.trials.sim_arm import load_arm_params, runs_for_arm
+
+    models = find_config_file('aitsm.yaml').parents[1] / 'test' / 'models'
+    simulator = models / 'simulator_planar3.yaml'
+    controller = models / 'aitsm_planar3.yaml'
+    arm = load_arm_params(simulator)
+    (spec,) = runs_for_arm([RunSpec('aitsm', 'one', 1.5)], arm)
+    assert len(spec.amplitude_deg) == 3
+    np.testing.assert_allclose(spec.offset_deg, np.degrees([0.2, -0.3, 0.1]), rtol=1e-15)
+    (run,) = run_matrix_nodes([spec], 'lockstep', simulator, {'aitsm': controller}, tmp_path,
+                              arm.control_dt, jobs=1, domains=domain_ids(1))
+    offline = run_offline(spec, load_controller_params(controller, 'aitsm'), arm)
+    assert run.meta['lockstep']['missed_commands'] == 0
+    assert run.meta['lockstep']['steps'] == 3000
+    assert run.series['q'].shape == (3000, 3)
+    for key in SERIES:
+        assert np.array_equal(run.series[key], offline.series[key]), key
+    a, b = summarize_run(run), summarize_run(offline)
+    for key in METRICS:
+        assert a[key] == b[key], key

@@ -423,3 +423,43 @@ def test_full_disk_out_exits_2(tmpfs, capsys):
     assert 'the outputs need about 76 MiB' in err
     err = _bad_out(out / 'trial', capsys, '--mode', 'lockstep', '--record', 'state')
     assert 'the outputs need about 56 MiB' in err
+
+
+# ----------------------------------------------------------------------------- any arm
+MODELS = REPO / 'test' / 'models'
+
+
+def test_a_model_file_arm_runs_offline_and_reports_its_joints(tmp_path):
+    # The 3-joint MuJoCo arm of test/models, with a period outside the paper's matrix.
+    out = tmp_path / 'out'
+    assert main(['--out', str(out), '--sim-params', str(MODELS / 'simulator_planar3.yaml'),
+                 '--aitsm-params', str(MODELS / 'aitsm_planar3.yaml'), '--controller',
+                 'aitsm', '--period', '3', '--jobs', '1']) == 0
+    results = json.loads((out / 'results.json').read_text())
+    (run,) = results['runs']
+    assert run['name'] == 'one_aitsm_T3' and run['payload_kg'] == 0.0
+    # Tracked (gains tuned at T = 10 s: a few degrees at T = 3 s), not lost.
+    assert len(run['rmse_deg']) == 3 and all(0.0 < x < 5.0 for x in run['rmse_deg'])
+    # The reference: 30 deg about the arm's start pose on every joint.
+    assert run['amplitude_deg'] == [30.0] * 3
+    (offset,) = results['config']['reference']['offset_deg']
+    np.testing.assert_allclose(offset, np.degrees([0.2, -0.3, 0.1]), rtol=1e-12)
+    report = (out / 'report.md').read_text()
+    table_1 = report.split('## Table 1.')[1].split('## Table 2.')[0]
+    assert '| (deg / period) | T = 3 s |' in table_1 and '| Proposed joint 3 |' in table_1
+    assert '(paper' not in report and 'Table 3.' not in report
+    assert 'planar3.xml' in report
+    for name in ('one_T3_tracking.png', 'one_T3_errors.png'):
+        assert (out / name).stat().st_size > 10000
+
+
+def test_a_model_file_arm_refuses_a_payload_and_a_wrong_joint_count(tmp_path, capsys):
+    sim = str(MODELS / 'simulator_planar3.yaml')
+    with pytest.raises(SystemExit) as exc:
+        main(['--out', str(tmp_path / 'a'), '--sim-params', sim, '--scenario', 'two'])
+    assert exc.value.code == 2
+    assert 'carries no payload' in capsys.readouterr().err
+    # The shipped 2-joint params file on the 3-joint arm: a run error naming both.
+    assert main(['--out', str(tmp_path / 'b'), '--sim-params', sim, '--controller', 'aitsm',
+                 '--period', '2', '--jobs', '1', '--no-plots']) == 1
+    assert 'joint_names has 2 joints; the simulated arm has 3' in capsys.readouterr().err

@@ -278,3 +278,38 @@ def test_the_console_script_exits_2_on_bad_input(tmp_path):
     assert run.returncode == 2 and 'tune: error: --trials 0: must be at least 1' in run.stderr
     run = _tune('--law', 'aitsm', '--trials', 'many', '--out', tmp_path / 'o')
     assert run.returncode == 2 and "invalid int value: 'many'" in run.stderr
+
+
+MODELS = Path(REPO_ROOT) / 'test' / 'models'
+PLANAR3 = ['--sim-params', str(MODELS / 'simulator_planar3.yaml'),
+           '--aitsm-params', str(MODELS / 'aitsm_planar3.yaml')]
+
+
+def test_a_study_on_a_model_file_arm_tunes_and_reports_its_joints(tmp_path):
+    # The 3-joint MuJoCo arm of test/models; its base gains are tuned ones already. The
+    # paper-gain Controller 2 of config/itsm.yaml has 2 joints: refused, so no reference.
+    out = tmp_path / 'tuned'
+    run = _tune('--law', 'aitsm', '--trials', 3, '--out', out, '--workers', 1, *PLANAR3,
+                '--period', '10', '--pick', 'tracking', '--no-plots')
+    assert run.returncode == 0, run.stderr
+    params = load_controller_params(out / 'aitsm_tuned.yaml', 'aitsm')
+    assert params['joint_names'] == ['joint1', 'joint2', 'joint3']
+    assert len(make_gains('aitsm', params, 1e-3).k1) == 3
+    header = (out / 'aitsm_tuned.yaml').read_text().split('/**/controller:')[0]
+    assert 'Scenarios: one T = 10 s' in header and 'planar3.xml' in header
+    report = (out / 'report.md').read_text()
+    rmse = report.split('### RMSE (deg), metric window')[1].split('###')[0]
+    assert [line.split('|')[2].strip() for line in rmse.splitlines()
+            if line.startswith('| Proposed, tuned')] == ['1', '2', '3']
+
+
+@pytest.mark.parametrize('args, phrase', [
+    (['--robust', '0.1'], '--robust perturbs the paper arm'),
+    (['--scenario', 'two'], 'carries no payload'),
+])
+def test_a_model_file_arm_refuses_what_only_the_paper_arm_has(tmp_path, capsys, args,
+                                                              phrase):
+    assert main(['--law', 'aitsm', '--trials', '2', '--out', str(tmp_path / 'out'),
+                 *PLANAR3, *args]) == 2
+    assert phrase in capsys.readouterr().err
+    assert not (tmp_path / 'out').exists()

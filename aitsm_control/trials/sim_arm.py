@@ -16,8 +16,8 @@ from pathlib import Path
 from aitsm_control.core.params_file import load_params_file
 from aitsm_control.plant import ArmParams, FlexibleJointArm, load_simulator_params
 
-__all__ = ['is_model_file_arm', 'load_arm_params', 'make_run_plant', 'runs_for_arm',
-           'run_metrics_for']
+__all__ = ['arm_joint_names', 'is_model_file_arm', 'load_arm_params', 'make_run_plant',
+           'runs_for_arm', 'run_metrics_for']
 
 
 def is_model_file_arm(path):
@@ -56,6 +56,13 @@ def load_arm_params(path):
         return ModelArmParams.from_mapping(params, base_dir=path.resolve().parent)
     except ValueError as exc:
         raise ValueError(f'{path}: {exc}') from None
+
+
+def arm_joint_names(arm_params):
+    """The joints of the arm of ``arm_params`` (a model file's: from its model), a tuple."""
+    if isinstance(arm_params, ArmParams):
+        return tuple(arm_params.joint_names)
+    return tuple(make_run_plant(arm_params).joint_names)
 
 
 def make_run_plant(arm_params, payload_kg=0.0, dt=None):

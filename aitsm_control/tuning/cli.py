@@ -50,7 +50,7 @@ from ..core import CONTROLLER_KINDS, SPECS, make_gains
 from ..trials.offline import default_jobs
 from ..trials.report import LABELS
 from ..trials.scenarios import MATRIX_PERIODS_S, SCENARIOS
-from ..trials.sim_arm import load_arm_params
+from ..trials.sim_arm import arm_joint_names, load_arm_params
 from ..trials.trial import DEFAULT_CONFIG_FILES, find_config_file, load_controller_params
 from . import outputs
 from .evaluation import PENALTY, evaluate, nudged_spread, robust_arms, scenario_set
@@ -247,6 +247,7 @@ def _prepare(args):
     try:
         paths['simulator'] = args.sim_params or find_config_file('simulator.yaml')
         arm = load_arm_params(paths['simulator'])
+        joints = arm_joint_names(arm)
         specs = {kind: scenario_set(kind, periods, scenarios, args.run_scale, arm)
                  for kind in CONTROLLER_KINDS}
         base = {}
@@ -255,7 +256,12 @@ def _prepare(args):
                 find_config_file(DEFAULT_CONFIG_FILES[kind])
             base[kind] = load_controller_params(paths[kind], kind)
             base[kind].setdefault('controller_type', kind)
-            make_gains(kind, base[kind], arm.control_dt)
+            gains = make_gains(kind, base[kind], arm.control_dt)
+            if kind in laws and len(gains.joint_names) != len(joints):
+                raise ValueError(f'--{kind}-params {paths[kind]}: joint_names '
+                                 f'{list(gains.joint_names)}, but the arm of '
+                                 f'{paths["simulator"]} has {len(joints)} joints '
+                                 f'{list(joints)}')
     except (FileNotFoundError, ValueError) as exc:
         raise UsageError(str(exc)) from None
     space_args = _assignments(args.space, '--space')
@@ -270,14 +276,15 @@ def _prepare(args):
             spaces[kind] = (SearchSpace(kind, base[kind], space, fix), space, fix)
         except SpaceError as exc:
             raise UsageError(str(exc)) from None
-    _check_out(args.out)
     try:
         arms = robust_arms(arm, args.robust, args.robust_arms if args.robust > 0 else 0,
                            args.robust_seed)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
+    _check_out(args.out)
     return argparse.Namespace(laws=laws, workers=workers, pick=pick, specs=specs, arm=arm,
-                              arms=arms, base=base, spaces=spaces, paths=paths)
+                              arms=arms, base=base, spaces=spaces, paths=paths,
+                              n_joints=len(joints))
 
 
 def _scenario_text(specs):
@@ -430,7 +437,10 @@ def _write_outputs(args, setup, studies, info_studies, argv_used=()):
             paper_points[kind] = ev.values
     ref_values = None if reference.penalized else reference.values
     trials_by_kind, fronts, picks, why, written = {}, {}, {}, {}, {}
-    gain_sets = {(kind, 'paper'): setup.base[kind] for kind in CONTROLLER_KINDS}
+    # The base of a law not tuned may be for another arm (the shipped 2-joint files beside
+    # a model-file arm): it is then left out of the re-runs (its evaluation was refused).
+    gain_sets = {(kind, 'paper'): setup.base[kind] for kind in CONTROLLER_KINDS
+                 if len(setup.base[kind].get('joint_names') or ()) in (0, setup.n_joints)}
     for kind, study in studies.items():
         trials = first_complete(study, args.trials)
         trials_by_kind[kind] = trials
