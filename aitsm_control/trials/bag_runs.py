@@ -372,18 +372,25 @@ def _standard_series(samples, commands, cmd_type, joints, topics, path, notes):
     return stamps, q, tau
 
 
-def _reference_pair(params, key, given, default, sources, notes, what):
-    """A per-joint reference parameter [rad]: recorded, given [deg] or the default [deg]."""
+def _reference_pair(params, key, given, default, sources, notes, what, n_joints):
+    """A per-joint reference parameter [rad] for ``n_joints`` joints: recorded, given [deg]
+    (one value for every joint or one per joint) or the default [deg], one value repeated
+    if all of it is one value."""
+    def per_joint(value):
+        value = np.atleast_1d(np.asarray(value, dtype=float))
+        if value.size == 1 or (value.size != n_joints and np.all(value == value[0])):
+            return np.full(n_joints, value[0])
+        return value
     if given is not None:
         sources[key] = 'given'
-        return np.radians(np.broadcast_to(np.asarray(given, dtype=float), (2,)))
+        return np.radians(per_joint(given))
     recorded = params.get(f'reference_{key}')
     if recorded is not None:
         sources[key] = 'recorded parameters'
         return np.asarray(recorded, dtype=float)
     sources[key] = "the scenario's default"
     notes.append(f'reference {key} not recorded: {what}')
-    return np.radians(np.asarray(default, dtype=float))
+    return np.radians(per_joint(default))
 
 
 def _last_stretch(state):
@@ -491,7 +498,7 @@ def run_from_bag(path, controller=None, period_s=None, payload_kg=None, scenario
         The controller's namespace, if the bag holds several.
     name : str, optional
         Default ``<scenario>_<controller>_T<period>``.
-    amplitude_deg, offset_deg : float or (2,) sequence, optional
+    amplitude_deg, offset_deg : float or (n,) sequence, optional
         From the standard topics only: replace the recorded ``reference_amplitude`` and
         ``reference_offset`` [deg] (defaults, if neither: the scenarios' 30 deg and 0).
 
@@ -707,9 +714,9 @@ def _standard_state(params, samples, commands, topics, period_s, amplitude_deg, 
         periods = np.full(len(joints), period_s)
     amplitude = _reference_pair(params, 'amplitude', amplitude_deg, DEFAULT_AMPLITUDE_DEG,
                                 sources, notes, "30 deg per joint assumed (the scenarios'); "
-                                'give it with --amplitude')
+                                'give it with --amplitude', len(joints))
     offset = _reference_pair(params, 'offset', offset_deg, (0.0, 0.0), sources, notes,
-                             '0 assumed; give it with --offset')
+                             '0 assumed; give it with --offset', len(joints))
     if amplitude.shape != (len(joints),) or offset.shape != (len(joints),):
         raise BagRunError(f'{path}: reference amplitude {amplitude.tolist()} and offset '
                           f'{offset.tolist()} [rad]: expected one per joint of {list(joints)}')

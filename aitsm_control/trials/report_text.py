@@ -174,7 +174,7 @@ def _lost_tracking(run):
     return out
 
 
-def _findings(runs):
+def _findings(runs, paper=True):
     """Bullet points worded from the numbers, never from expectations."""
     lines = []
     for run in runs:
@@ -183,7 +183,7 @@ def _findings(runs):
                          'its numbers measure a failure, not accuracy.')
     joints = _joints(runs)
     cells, wins = [], 0
-    for period in TABLE_PERIODS_S:
+    for period in _table_periods(runs, paper):
         a, c = find_run(runs, 'aitsm', 'one', period), find_run(runs, 'itsm', 'one', period)
         for joint in joints:
             ra, rc = _value(a, 'rmse_deg', joint), _value(c, 'rmse_deg', joint)
@@ -197,8 +197,9 @@ def _findings(runs):
                          f'(RMSE {ra:.3f} vs {rc:.3f} deg{maxe})')
     if cells:
         lines.append(f'- Tracking, scenario one (proposed vs Controller 2): the proposed law had '
-                     f'the lower RMSE in {wins} of {len(cells)} joint-period cells (on the real '
-                     'arm the paper reports it lower in all 6). ' + '; '.join(cells) + '.')
+                     f'the lower RMSE in {wins} of {len(cells)} joint-period cells'
+                     + (' (on the real arm the paper reports it lower in all 6)' if paper else '')
+                     + '. ' + '; '.join(cells) + '.')
     chat, more = [], 0
     for run_a in runs:
         if run_a['controller'] != 'aitsm':
@@ -215,7 +216,8 @@ def _findings(runs):
     if chat:
         lines.append('- Chattering index (RMS of the tick-to-tick change of the command, '
                      f'proposed vs Controller 2): the proposed law chattered more in {more} of '
-                     f'{len(chat)} cells (the paper argues it chatters less). '
+                     f'{len(chat)} cells'
+                     + (' (the paper argues it chatters less)' if paper else '') + '. '
                      + '; '.join(chat) + '.')
     loaded, unloaded = find_run(runs, 'aitsm', 'two', 40.0), find_run(runs, 'aitsm', 'one', 40.0)
     changes = []
@@ -340,7 +342,7 @@ def render_markdown(results, figures=()):
             'numbers are for comparison of shape, not to match.', '']
     lines += paper_tables_markdown(runs, paper=not model_file).splitlines()
     lines += ['', '## Findings', '']
-    lines += _findings(runs)
+    lines += _findings(runs, paper=not model_file)
     timing = results.get('timing')
     if timing:
         lines += ['', '## Timing', '',
