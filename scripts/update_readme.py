@@ -32,6 +32,7 @@ CONTROLLER_DOC = REPO / 'docs' / 'controller.md'
 PARAMS_MARKERS = ('<!-- controller parameter table: aitsm -->',
                   '<!-- end of controller parameter table -->')
 LOOP_MARKERS = ('<!-- loop parameter table -->', '<!-- end of loop parameter table -->')
+LAW_TABLES_MARKERS = ('<!-- law parameter tables -->', '<!-- end of law parameter tables -->')
 RESULTS_MARKERS = ('<!-- results table: offline -->', '<!-- end of results table -->')
 RESULTS_DOC_MARKERS = ('<!-- results tables: offline -->', '<!-- end of results tables -->')
 TUNED_MARKERS = ('<!-- tuned gains table -->', '<!-- end of tuned gains table -->')
@@ -53,6 +54,20 @@ def replace_section(text, markers, body):
 def loop_section():
     """docs/controller.md's table of the loop parameters (executor, timer, real-time)."""
     return markdown_table(TIMING_PARAMS)
+
+
+def law_tables_section():
+    """docs/controller.md's parameter table of every law of the registry."""
+    from aitsm_control.core import LAWS
+
+    parts = []
+    for kind, law in LAWS.items():
+        parts.append(f'### Parameters of `controller_type: {kind}`\n\n'
+                     f'{law.label}: generated from its spec table by '
+                     f"`aitsm_control.ros.parameters.parameter_table_markdown('{kind}')`. "
+                     '`ros2 param describe` shows the same information.\n\n'
+                     + parameter_table_markdown(kind))
+    return '\n'.join(parts)
 
 
 def results_doc_section(results):
@@ -103,7 +118,8 @@ def main(argv=None):
         text = replace_section(text, TUNED_MARKERS, tuned_section())
     README.write_text(text)
     doc = CONTROLLER_DOC.read_text()
-    CONTROLLER_DOC.write_text(replace_section(doc, LOOP_MARKERS, loop_section()))
+    doc = replace_section(doc, LOOP_MARKERS, loop_section())
+    CONTROLLER_DOC.write_text(replace_section(doc, LAW_TABLES_MARKERS, law_tables_section()))
 
 
 if __name__ == '__main__':

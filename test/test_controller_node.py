@@ -66,21 +66,27 @@ class TestRosParams:
             assert d.read_only == (spec.name in ('joint_names', 'eta'))
             if spec.kind == 'per_joint':
                 assert d.additional_constraints.startswith('2 values (one per joint)')
+        effort = next(s for s in SPECS[kind] if s.name == 'effort_limit')
+        assert 'not in the paper' in ros_params.gain_descriptor(effort, 2).description
+        if kind not in ('aitsm', 'itsm'):
+            return
         gamma1 = next(s for s in SPECS[kind] if s.name == 'gamma1')
         d = ros_params.gain_descriptor(gamma1, 2)
         assert 'paper: 0.8' in d.description
         (rng,) = d.floating_point_range
         assert (rng.from_value, rng.to_value) == (0.0, 1.0)
-        effort = next(s for s in SPECS[kind] if s.name == 'effort_limit')
-        assert 'not in the paper' in ros_params.gain_descriptor(effort, 2).description
 
     def test_defaults_are_the_shipped_values(self):
-        # The params files hold the same values as a node without a file gets: the paper's
-        # gains, and the package's choices where the paper gives none.
+        # The params files of the paper's laws hold the same values as a node without a
+        # file gets: the paper's gains, and the package's choices where the paper gives
+        # none. (pid.yaml and tdc.yaml hold tuned gains.)
         for kind in SPECS:
+            for spec in SPECS[kind]:
+                assert spec.paper is not None or 'not in the paper' in spec.note, spec.name
+        for kind in ('aitsm', 'itsm'):
             shipped = load_params_file(CONFIG / f'{kind}.yaml')
             for spec in SPECS[kind]:
-                assert ros_params.gain_default(spec) == shipped[spec.name], spec.name
+                assert ros_params.gain_default(spec, 2) == shipped[spec.name], spec.name
                 if spec.paper is None:
                     assert 'not in the paper' in spec.note, spec.name
                 else:
@@ -120,8 +126,8 @@ class TestRosParams:
 
     def test_check_node_value(self):
         assert ros_params.check_node_value('controller_type', 'itsm') == 'itsm'
-        with pytest.raises(ValueError, match="'controller_type' = 'pid': expected one of"):
-            ros_params.check_node_value('controller_type', 'pid')
+        with pytest.raises(ValueError, match="'controller_type' = 'lqr': expected one of"):
+            ros_params.check_node_value('controller_type', 'lqr')
         with pytest.raises(ValueError, match="'command_format'"):
             ros_params.check_node_value('command_format', 'float')
         with pytest.raises(ValueError, match="'rate_hz' = 0.0 is out of range"):
@@ -229,6 +235,7 @@ class Probe(BackgroundNode):
         self.arm_enabled = False
         self.arm_names = list(JOINTS)
         self.arm_q = list(ARM_Q)
+        self.arm_effort = list(ARM_EFFORT)
         keep_all = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000,
                               reliability=ReliabilityPolicy.RELIABLE)
         self.arm_pub = self.node.create_publisher(JointState, 'joint_states', publisher_qos())
@@ -261,7 +268,7 @@ class Probe(BackgroundNode):
         msg.name = list(self.arm_names)
         msg.position = [float(v) for v in self.arm_q]
         msg.velocity = [0.0] * len(self.arm_q)
-        msg.effort = [float(v) for v in ARM_EFFORT]
+        msg.effort = [float(v) for v in self.arm_effort]
         self.sent_stamps.add((msg.header.stamp.sec, msg.header.stamp.nanosec))
         self.arm_pub.publish(msg)
 
@@ -672,6 +679,48 @@ def test_zero_effort_is_published_once_on_shutdown(rig, signum):
 
 
 @pytest.mark.slow
+@pytest.mark.slow
+def test_a_seven_joint_controller_comes_up_with_only_its_joint_names(rig, tmp_path):
+    """Every default is valid for any number of joints; one number for a per-joint gain is
+    that number on every joint, in the params file and in a live set."""
+    import yaml
+
+    names = [f'arm_joint{i}' for i in range(1, 8)]
+    path = tmp_path / 'seven.yaml'
+    path.write_text(yaml.safe_dump({'/**/controller': {'ros__parameters': {
+        'joint_names': names, 'k1': 0.3}}}))
+    r = rig.start(path, arm=False)
+    r.probe.arm_names, r.probe.arm_q, r.probe.arm_effort = names, [0.1] * 7, [0.0] * 7
+    r.probe.arm_enabled = True
+    assert r.probe.wait_state(lambda s: len(s['q']) == 7 and np.all(s['q'] == 0.1), 10.0), \
+        r.ctl.log()
+    got = r.probe.get_parameters(['k1', 'alpha', 'beta', 'effort_limit'])
+    assert got == {'k1': [0.3] * 7, 'alpha': [2.0] * 7, 'beta': [1.0] * 7,
+                   'effort_limit': [40.0] * 7}
+    (result,) = r.probe.set_parameters({'k1': 0.25})
+    assert result.successful, result.reason
+    assert r.probe.get_parameters(['k1'])['k1'] == [0.25] * 7
+    k2 = r.probe.get_parameters(['k2'])['k2']
+    assert r.probe.wait_state(lambda s: np.allclose(_k1_seen(s, k2), 0.25, rtol=1e-9, atol=0))
+    assert np.all(np.isfinite(r.probe.latest_state()['tau']))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('kind', ['pid', 'tdc'])
+def test_pid_and_tdc_run_with_their_params_files_and_live_gains(rig, kind):
+    r = rig.start(f'{kind}.yaml')
+    assert r.probe.wait_state(lambda s: np.all(np.abs(s['tau']) > 0), 10.0), r.ctl.log()
+    gain = {'pid': 'p', 'tdc': 'kp'}[kind]
+    before = r.probe.get_parameters([gain])[gain]
+    (result,) = r.probe.set_parameters({gain: [2 * before[0], before[1]]})
+    assert result.successful, result.reason
+    (result,) = r.probe.set_parameters({gain: [-1.0, before[1]]})
+    assert not result.successful and f"'{gain}' = [-1.0" in result.reason
+    desc = r.probe.describe([gain])[gain]
+    assert 'each in [0,' in desc.additional_constraints
+    assert r.probe.get_parameters(['controller_type'])['controller_type'] == kind
+
+
 def test_itsm_runs_with_its_params_file(rig):
     probe = rig.start('itsm.yaml').probe
     assert wait_until(lambda: len(probe.snapshot('states')) > 20, 10.0)

@@ -79,13 +79,13 @@ def test_spec_defaults_build_valid_gains():
     ('theta0', [-0.1, 0.0], r"'theta0'.*in \[0, 10\]"),
     ('boundary', [0.0, 0.06], r"'boundary'.*in \(0, 100\]"),
     ('effort_limit', [40.0, -1.0], r"'effort_limit'.*in \(0, 10000\]"),
-    ('m_bar', [0.012, 0.0], r"'m_bar'.*in \(0, 0.1\]"),
+    ('m_bar', [0.012, 0.0], r"'m_bar'.*in \(0, 1000\]"),
     ('eta', 0.0025, r"'eta'.*whole multiple"),
     ('eta', 0.0, r"'eta'.*in \(0, 0.1\]"),
     # Upper bounds: a finite but absurd value is refused, naming the rule.
     ('alpha', [1e300, 2.0], r"'alpha' = \[1e\+300, 2.0\] is out of range.*\(0, 100\]"),
-    ('rho1', [1e6, 1.2], r"'rho1'.*\[0, 100\]"),
-    ('m_bar', [10.0, 0.012], r"'m_bar'.*\(0, 0.1\]"),
+    ('rho1', [1e6, 1.2], r"'rho1'.*\[0, 1000\]"),
+    ('m_bar', [2000.0, 0.012], r"'m_bar'.*\(0, 1000\]"),
     ('k1', [11.0, 0.4], r"'k1'.*\(0, 10\]"),
     ('effort_limit', [1e300, 40.0], r"'effort_limit'.*\(0, 10000\]"),
     ('eta', 1e300, r"'eta'.*\(0, 0.1\]"),
@@ -116,8 +116,8 @@ def test_missing_key_is_named(aitsm_params):
 
 
 def test_unknown_kind_is_refused(aitsm_params):
-    with pytest.raises(ValueError, match="unknown controller kind 'pid'"):
-        make_controller('pid', aitsm_params, DT)
+    with pytest.raises(ValueError, match="unknown controller kind 'lqr'"):
+        make_controller('lqr', aitsm_params, DT)
 
 
 def test_itsm_rules(itsm_params):
@@ -161,9 +161,9 @@ def test_gains_are_immutable_and_replace_validates(aitsm_params):
 def test_spec_range_text():
     by_name = {s.name: s for s in AITSM_SPECS + ITSM_SPECS}
     assert by_name['gamma1'].range_text() == '(0, 1)'
-    assert by_name['rho1'].range_text() == '[0, 100]'
+    assert by_name['rho1'].range_text() == '[0, 1000]'
     assert by_name['k1'].range_text() == '(0, 10]'
-    assert by_name['m_bar'].range_text() == '(0, 0.1]'
+    assert by_name['m_bar'].range_text() == '(0, 1000]'
 
 
 def test_params_file_errors(tmp_path):

@@ -108,6 +108,9 @@ def _applied(node, sent):
     params, _, _ = _snapshot(node)
     for p in sent:
         got, want = params[p.name], _plain(p.value)
+        if isinstance(got, list) and isinstance(want, (int, float)) and \
+                not isinstance(want, bool):
+            want = [float(want)] * len(got)  # one number for a per-joint parameter
         if isinstance(want, list):
             want = [float(x) if isinstance(x, int) and not isinstance(x, bool)
                     and isinstance(g, float) else x for x, g in zip(want, got, strict=False)]

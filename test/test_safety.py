@@ -242,7 +242,7 @@ def test_safety_values_accept_the_defaults_and_limits():
     ({'effort_rate_limit': [1.0]}, "'effort_rate_limit' = [1.0] has 1 values, expected 2"),
     ({'effort_rate_limit': [-1.0, 0.0]}, 'each value must be >= 0'),
     ({'effort_rate_limit': [math.inf, 0.0]}, 'finite and >= 0'),
-    ({'effort_rate_limit': 5.0}, 'expected a list of 2 numbers'),
+    ({'effort_rate_limit': True}, 'expected a list of 2 numbers'),
     ({'effort_rate_limit': ['a', 'b']}, 'expected a list of 2 numbers'),
     ({'position_limits_lower': [math.nan, 0.0]}, 'NaN is not a limit'),
     ({'position_limits_lower': [1.0, 0.0], 'position_limits_upper': [1.0, 1.0]},

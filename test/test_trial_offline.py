@@ -72,13 +72,13 @@ def test_select_runs_filters_and_refuses_empty_or_unknown():
     with pytest.raises(ValueError, match=r'period\(s\) 25 s not in the run matrix'):
         select_runs(periods=[25])
     with pytest.raises(ValueError, match='unknown controller'):
-        select_runs(controllers=['pid'])
+        select_runs(controllers=['lqr'])
     with pytest.raises(ValueError, match='unknown scenario'):
         select_runs(scenarios=['three'])
 
 
 @pytest.mark.parametrize('field, value, message', [
-    ('controller', 'pid', 'controller'), ('period_s', 0.0, 'period_s'),
+    ('controller', 'lqr', 'controller'), ('period_s', 0.0, 'period_s'),
     ('payload_kg', -1.0, 'payload_kg'), ('n_periods', 0, 'n_periods'),
     ('amplitude_deg', (math.nan, 1.0), 'amplitude_deg'),
 ])
@@ -242,7 +242,7 @@ def test_load_controller_params_checks_the_kind(tmp_path):
 @pytest.mark.parametrize('argv, message', [
     (['--period', '25'], 'period(s) 25 s not in the run matrix'),
     (['--period', 'abc'], "--period: not a number: 'abc'"),
-    (['--controller', 'pid'], 'unknown controller(s) pid'),
+    (['--controller', 'lqr'], 'unknown controller(s) lqr'),
     (['--scenario', 'two', '--period', '20'], 'no run of the matrix matches'),
     (['--jobs', '0'], '--jobs 0: must be >= 1'),
     (['--aitsm-params', '/nonexistent/a.yaml'], 'params file not found: /nonexistent/a.yaml'),

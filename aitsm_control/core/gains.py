@@ -1,9 +1,11 @@
-"""Validated gain sets of the two control laws.
+"""Validated gain sets of the paper's two control laws, and what every law's gains share.
 
 One table, :data:`AITSM_SPECS` / :data:`ITSM_SPECS`, says for every parameter what it is, its
 unit, the paper's value and its valid range. The gain classes validate against it, the ROS
 node builds its ``ParameterDescriptor`` s from it and the README's parameter table is
-generated from it, so the three cannot drift apart.
+generated from it, so the three cannot drift apart. Every law's table is in the law registry
+(:data:`aitsm_control.core.registry.LAWS`); :class:`SpecGains` is the gain class of a law
+whose fields are its spec table (``pid``, ``tdc``), with nothing written twice.
 
 A violated rule raises ``ValueError`` whose message names the parameter, the value given and
 the valid range, e.g.::
@@ -19,8 +21,8 @@ import numpy as np
 # The spec class and the value kinds are the package's one parameter schema.
 from .schema import NAMES, PER_JOINT, SCALAR, ParamSpec
 
-__all__ = ['AITSM_SPECS', 'GAIN_CLASSES', 'ITSM_SPECS', 'NAMES', 'PER_JOINT', 'SCALAR', 'SPECS',
-           'STRUCTURAL_GAINS', 'AitsmGains', 'ItsmGains', 'ParamSpec', 'make_gains',
+__all__ = ['AITSM_SPECS', 'ITSM_SPECS', 'NAMES', 'PER_JOINT', 'SCALAR', 'STRUCTURAL_GAINS',
+           'AitsmGains', 'ItsmGains', 'ParamSpec', 'SpecGains', 'check_common',
            'parse_parameters']
 
 #: Gains that fix the size of the law's state (its history buffers): read-only in the node.
@@ -28,19 +30,20 @@ STRUCTURAL_GAINS = ('joint_names', 'eta')
 
 
 def _spec(name, kind, unit, description, paper=None, lower=None, lower_open=False,
-          upper=None, upper_open=False, note='', default=None):
+          upper=None, upper_open=False, note='', default=None, **more):
     return ParamSpec(name, kind, unit, description, paper, lower, lower_open, upper,
                      upper_open, note, paper if default is None else default,
-                     read_only=name in STRUCTURAL_GAINS)
+                     read_only=name in STRUCTURAL_GAINS, **more)
 
 
 _POSITIVE = {'lower': 0.0, 'lower_open': True}
 _NON_NEGATIVE = {'lower': 0.0}
-# Upper bounds: each description says why a larger value is meaningless on an arm like the
-# paper's (40 N m drives, a 0.045 deg encoder, a 49 Hz cable mode, 1 kHz); docs/law.md,
-# "Gain bounds", has what a 200 ms burst at and beyond each bound does to the simulated
-# arm. They refuse absurd values (1e300); the law's health check (laws.py) catches what a
-# set of bounded gains can still do.
+# Upper bounds: each description says why a larger value is meaningless; where a bound
+# holds for an arm like the paper's only (40 N m drives, a 0.045 deg encoder, a 49 Hz cable
+# mode, 1 kHz), the range is wider and the text names the paper arm's limit, so that a
+# params file for another arm passes. docs/law.md, "Gain bounds", has what a 200 ms burst
+# at and beyond each bound does to the simulated arm. They refuse absurd values (1e300);
+# the law's health check (laws.py) catches what a set of bounded gains can still do.
 _UNIT_OPEN = {'lower': 0.0, 'lower_open': True, 'upper': 1.0, 'upper_open': True}
 
 _JOINT_NAMES = _spec('joint_names', NAMES, '-', 'Joints the law controls, in this order.',
@@ -54,15 +57,16 @@ _COMMON_HEAD = [
           'most 100 (50 x the paper), as alpha.', [1.0, 2.0], **_POSITIVE, upper=100.0),
     _spec('gamma1', SCALAR, '-', 'Fractional power of (6); gamma2 = gamma1/(2 - gamma1).',
           0.8, **_UNIT_OPEN),
-    _spec('rho1', PER_JOINT, '1/s', 'Linear reaching-law gain rho1*s (8). At most 100, a '
-          'third of the 49 Hz cable mode (308 rad/s): a faster reaching law excites it.',
-          [1.8, 1.2], **_NON_NEGATIVE, upper=100.0),
+    _spec('rho1', PER_JOINT, '1/s', 'Linear reaching-law gain rho1*s (8). At most 1000, one '
+          "per sample at 1 kHz; on the paper's arm keep it below 100, a third of its 49 Hz "
+          'cable mode (308 rad/s): a faster reaching law excites it.',
+          [1.8, 1.2], **_NON_NEGATIVE, upper=1000.0),
 ]
 _COMMON_TAIL = [
     _spec('m_bar', PER_JOINT, 'kg m^2', 'Constant inertia estimate of TDE (4), (14); '
-          'needs 0 < m_bar < 2 M(q). At most 0.1: beyond, that fails on joint 2 of an arm '
-          "the size of the paper's (M = 0.036 on the simulated arm).", [0.012, 0.012],
-          **_POSITIVE, upper=0.1),
+          'needs 0 < m_bar < 2 M(q), the joint-side inertia of the arm. At most 1000; on the '
+          "paper's arm at most 0.1: beyond, that fails on its joint 2 (M = 0.036 on the "
+          'simulated arm).', [0.012, 0.012], **_POSITIVE, upper=1000.0),
     _spec('eta', SCALAR, 's', 'TDE delay (13); a whole number of sample periods, d = eta/dt. '
           'At most 0.1 s: five periods of the 49 Hz cable mode, far past where w(t - eta) '
           'estimates w(t).', 0.002, **_POSITIVE, upper=0.1),
@@ -71,7 +75,7 @@ _COMMON_TAIL = [
           'every |s| of a moving arm.', [0.06, 0.06], **_POSITIVE, upper=100.0),
     _spec('effort_limit', PER_JOINT, 'N m', 'Output clip |tau| <= effort_limit; the clipped '
           "torque is what TDE remembers. At most 1e4 (250 x the paper arm's 42 N m).", None,
-          **_POSITIVE, upper=1e4, default=[40.0, 40.0],
+          **_POSITIVE, upper=1e4, default=40.0,
           note='not in the paper: 1.27 N m x 33 reduction, less losses'),
     _spec('velocity_cutoff_hz', SCALAR, 'Hz', 'First-order low-pass on the differenced joint '
           'velocity; 0 = off.', None, **_NON_NEGATIVE, default=10.0,
@@ -85,7 +89,8 @@ _COMMON_TAIL = [
 
 AITSM_SPECS = _COMMON_HEAD + [
     _spec('rho2', PER_JOINT, '1/s', 'Fast-TSM reaching-law gain rho2*sig(s)^lambda (8). At '
-          'most 100, as rho1.', [0.35, 0.25], **_NON_NEGATIVE, upper=100.0),
+          "most 1000, as rho1 (on the paper's arm below 100).", [0.35, 0.25], **_NON_NEGATIVE,
+          upper=1000.0),
     _spec('lambda', SCALAR, '-', 'Power of the fast-TSM reaching term (8).', 0.8,
           **_UNIT_OPEN),
     _spec('mu1', PER_JOINT, '1/rad', 'Growth rate of theta when |s| > delta (9). At most '
@@ -133,9 +138,6 @@ ITSM_SPECS = _COMMON_HEAD + [
           upper=10.0),
 ] + _COMMON_TAIL
 
-SPECS = {'aitsm': AITSM_SPECS, 'itsm': ITSM_SPECS}
-
-
 # Kept for callers written before ParamSpec.parse existed; use spec.parse(value, n_joints).
 def _parse_number(spec, value):
     return spec.parse(value)
@@ -145,12 +147,13 @@ def _parse_per_joint(spec, value, n_joints):
     return spec.parse(value, n_joints)
 
 
-def parse_parameters(kind, params):
+def parse_parameters(kind, params, kind_name=None):
     """Check a parameter mapping against the spec table of ``kind``.
 
     Parameters
     ----------
-    kind : {'aitsm', 'itsm'}
+    kind : str or sequence of ParamSpec
+        A ``controller_type`` of the law registry, or a law's spec table itself.
     params : mapping
         Must hold every key of the spec table; other keys are ignored (a params file also
         holds the node's own settings such as ``rate_hz``).
@@ -165,11 +168,12 @@ def parse_parameters(kind, params):
     ValueError
         Naming the first missing or invalid key, its value and the valid range.
     """
-    try:
-        specs = SPECS[kind]
-    except KeyError:
-        raise ValueError(f'unknown controller kind {kind!r}: expected one of '
-                         f'{sorted(SPECS)}') from None
+    if isinstance(kind, str):
+        from .registry import get_law
+
+        specs = get_law(kind).specs
+    else:
+        specs, kind = kind, kind_name
     missing = [s.name for s in specs if s.name not in params]
     if missing:
         raise ValueError(f'missing parameter(s) {", ".join(map(repr, missing))} for '
@@ -194,15 +198,23 @@ def _check_switching(g, theta, theta_name):
                          f'{g.effort_limit.tolist()!r})')
 
 
-def _check_common(g, dt):
+def check_common(g, dt, eta=True, cutoffs=('velocity_cutoff_hz', 'acceleration_cutoff_hz')):
+    """The rules every law's gains share: ``dt > 0``; ``eta`` (if the law has a time-delay
+    estimate) a whole multiple of ``dt``; every filter cutoff below the Nyquist frequency.
+
+    Raises
+    ------
+    ValueError
+        Naming the parameter, its value and the rule.
+    """
     if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0):
         raise ValueError(f'sample period dt = {dt!r}: must be a positive number [s]')
-    d = round(g.eta / dt)
-    if d < 1 or abs(d * dt - g.eta) > 1e-9 * max(1.0, g.eta / dt) * dt:
+    d = round(g.eta / dt) if eta else 1
+    if eta and (d < 1 or abs(d * dt - g.eta) > 1e-9 * max(1.0, g.eta / dt) * dt):
         raise ValueError(f"parameter 'eta' = {g.eta!r} is out of range: must be a "
                          f'positive whole multiple of the sample period dt = {dt!r} s')
     nyquist = 0.5 / dt
-    for name in ('velocity_cutoff_hz', 'acceleration_cutoff_hz'):
+    for name in cutoffs:
         fc = getattr(g, name)
         if fc >= nyquist:
             raise ValueError(f'parameter {name!r} = {fc!r} is out of range: must be 0 (off) '
@@ -213,6 +225,7 @@ class _GainsBase:
     """Behaviour shared by both gain classes (a mixin of frozen dataclasses)."""
 
     kind = ''
+    specs = ()
 
     @classmethod
     def from_mapping(cls, params, dt):
@@ -221,7 +234,7 @@ class _GainsBase:
         Parameters
         ----------
         params : mapping
-            Keys of :data:`SPECS` ``[cls.kind]``; others are ignored.
+            Keys of the law's spec table ``cls.specs``; others are ignored.
         dt : float
             Sample period [s] the law runs at (``eta`` must be a multiple of it).
 
@@ -230,7 +243,7 @@ class _GainsBase:
         ValueError
             Naming the offending parameter, its value and the valid range.
         """
-        parsed = parse_parameters(cls.kind, params)
+        parsed = parse_parameters(cls.specs, params, cls.kind)
         gains = cls(dt=float(dt), **parsed)
         gains.check()
         return gains
@@ -276,6 +289,7 @@ class AitsmGains(_GainsBase):
     """
 
     kind = 'aitsm'
+    specs = AITSM_SPECS
     dt: float
     joint_names: tuple
     alpha: np.ndarray
@@ -311,7 +325,7 @@ class AitsmGains(_GainsBase):
     def check(self):
         """Cross-parameter rules of (9): mu2 > mu1, 0 <= theta0 <= theta_max; eta, cutoffs;
         the switching term within the effort limit."""
-        _check_common(self, self.dt)
+        check_common(self, self.dt)
         if np.any(self.mu2 <= self.mu1):
             raise ValueError(f"parameter 'mu2' = {self.mu2.tolist()!r} is out of range: "
                              f'must satisfy mu2 > mu1 > 0 per joint (mu1 = '
@@ -336,6 +350,7 @@ class ItsmGains(_GainsBase):
     """
 
     kind = 'itsm'
+    specs = ITSM_SPECS
     dt: float
     joint_names: tuple
     alpha: np.ndarray
@@ -358,16 +373,36 @@ class ItsmGains(_GainsBase):
     def check(self):
         """Cross-parameter rules: eta a multiple of dt, cutoffs below Nyquist, the switching
         term at theta0 within the effort limit."""
-        _check_common(self, self.dt)
+        check_common(self, self.dt)
         _check_switching(self, self.theta0, 'theta0')
 
 
-GAIN_CLASSES = {'aitsm': AitsmGains, 'itsm': ItsmGains}
+class SpecGains(_GainsBase):
+    """Gains whose fields are the parameters of the class's spec table, nothing repeated.
 
+    A subclass sets ``kind``, ``specs`` (its spec table, ``joint_names`` first) and
+    :meth:`check` (its cross-parameter rules); per-joint fields are read-only ``(n,)`` float
+    ndarrays, names a tuple, scalars floats, strings str. Immutable: change them with
+    :meth:`~_GainsBase.replace`.
+    """
 
-def make_gains(kind, params, dt):
-    """Validated gains of controller ``kind`` from a ``ros__parameters`` mapping."""
-    if kind not in GAIN_CLASSES:
-        raise ValueError(f'unknown controller kind {kind!r}: expected one of '
-                         f'{sorted(GAIN_CLASSES)}')
-    return GAIN_CLASSES[kind].from_mapping(params, dt)
+    def __init__(self, dt, joint_names, **values):
+        object.__setattr__(self, 'dt', dt)
+        object.__setattr__(self, 'joint_names', joint_names)
+        for name, value in values.items():
+            object.__setattr__(self, name, value)
+
+    def __setattr__(self, name, value):
+        raise AttributeError(f'{type(self).__name__} is immutable: use replace()')
+
+    def to_mapping(self):
+        """The gains as plain Python values (lists, floats), keyed like a params file."""
+        out = {}
+        for spec in self.specs:
+            v = getattr(self, spec.name)
+            out[spec.name] = list(v) if isinstance(v, tuple) else (
+                v.tolist() if isinstance(v, np.ndarray) else v)
+        return out
+
+    def check(self):
+        """Cross-parameter rules (none by default beyond the spec table)."""

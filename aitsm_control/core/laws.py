@@ -114,14 +114,20 @@ def _slots(k, d, dt):
 
 
 @njit(cache=True, inline='always')
-def _front(j, q, qd, dqd, G, S, D, q_hist, i1, first, a_vel, dt, gamma1, gamma2):
-    """Steps 1-3 for joint j: errors, velocity, integrand and its integral."""
-    e = qd[j] - q[j]
+def _velocity(j, q, S, q_hist, i1, first, a_vel, dt):
+    """Step 2 for joint j: the differenced, low-passed velocity [rad/s] (every law's)."""
     dq = 0.0 if first else (q[j] - q_hist[i1, j]) / dt
     if a_vel != 1.0:  # a = 1 means the filter is off: y = x exactly
         dq = S[_S_DQ_FILT, j] + a_vel * (dq - S[_S_DQ_FILT, j])
     S[_S_DQ_FILT, j] = dq
-    de = dqd[j] - dq
+    return dq
+
+
+@njit(cache=True, inline='always')
+def _front(j, q, qd, dqd, G, S, D, q_hist, i1, first, a_vel, dt, gamma1, gamma2):
+    """Steps 1-3 for joint j: errors, velocity, integrand and its integral."""
+    e = qd[j] - q[j]
+    de = dqd[j] - _velocity(j, q, S, q_hist, i1, first, a_vel, dt)
     integrand = G[_G_ALPHA, j] * _sig(de, gamma1) + G[_G_BETA, j] * _sig(e, gamma2)
     # Anti-windup: a clamp (NaN passes through to the health check).
     limit = G[_G_INTEGRAL_LIMIT, j]
@@ -134,16 +140,19 @@ def _front(j, q, qd, dqd, G, S, D, q_hist, i1, first, a_vel, dt, gamma1, gamma2)
 
 
 @njit(cache=True, inline='always')
-def _back(j, u, q, G, S, D, q_hist, tau_hist, i_d, i_2d, i_tau, a_acc, inv_eta_sq):
-    """Steps 9-10 for joint j: TDE (14) and the clipped torque (15); returns tau."""
+def _back(j, u, q, m_bar, limit, S, D, q_hist, tau_hist, i_d, i_2d, i_tau, a_acc,
+          inv_eta_sq):
+    """Steps 9-10 for joint j: TDE (14) and the clipped torque (15); returns tau.
+
+    Shared by every law with a time-delay estimate (aitsm, itsm, tdc): ``u`` is the law's
+    acceleration demand [rad/s^2], ``m_bar`` and ``limit`` its joint's inertia estimate and
+    effort limit."""
     ddq = (q[j] - 2.0 * q_hist[i_d, j] + q_hist[i_2d, j]) * inv_eta_sq
     if a_acc != 1.0:
         ddq = S[_S_DDQ_FILT, j] + a_acc * (ddq - S[_S_DDQ_FILT, j])
     S[_S_DDQ_FILT, j] = ddq
-    m_bar = G[_G_M_BAR, j]
     w_hat = tau_hist[i_tau, j] - m_bar * ddq
     raw = m_bar * u + w_hat
-    limit = G[_G_LIMIT, j]
     # Never NaN into the history; the health check of the tick reports it.
     tau = min(max(raw, -limit), limit) if math.isfinite(raw) else 0.0
     # The estimator must see the torque that was applied: the clipped value is stored.
@@ -158,13 +167,15 @@ def _back(j, u, q, G, S, D, q_hist, tau_hist, i_d, i_2d, i_tau, a_acc, inv_eta_s
 
 
 @njit(cache=True, inline='always')
-def _health(j, s, integral, raw, rho3_hat, G, s_limit):
-    """Status of joint j at this tick: LAW_OK, LAW_NONFINITE or LAW_ABSURD."""
+def _health(s, integral, raw, switching, limit, s_limit):
+    """Status of one joint at this tick: LAW_OK, LAW_NONFINITE or LAW_ABSURD.
+
+    ``switching`` is the amplitude of the law's switching term [N m] (``m_bar rho3_hat``;
+    0 for a law without one)."""
     if not (math.isfinite(s) and math.isfinite(integral) and math.isfinite(raw)):
         return LAW_NONFINITE
-    limit = G[_G_LIMIT, j]
     if (abs(s) > s_limit or abs(raw) > RAW_TORQUE_FACTOR * limit
-            or G[_G_M_BAR, j] * rho3_hat > limit):
+            or switching > limit):
         return LAW_ABSURD
     return LAW_OK
 
@@ -218,9 +229,11 @@ def _aitsm_tick(q, qd, dqd, ddqd, G, S, D, q_hist, tau_hist, k, first, a_vel, a_
         D[_D_RHO3, j] = rho3_hat
         D[_D_K_HAT_DOT, j] = k_hat_dot
         D[_D_PSI, j] = psi
-        out[j] = _back(j, u, q, G, S, D, q_hist, tau_hist, i_d, i_2d, i_tau, a_acc,
+        m_bar, limit = G[_G_M_BAR, j], G[_G_LIMIT, j]
+        out[j] = _back(j, u, q, m_bar, limit, S, D, q_hist, tau_hist, i_d, i_2d, i_tau, a_acc,
                        inv_eta_sq)
-        status = max(status, _health(j, s, integral, D[_D_TAU_RAW, j], rho3_hat, G, s_limit))
+        status = max(status, _health(s, integral, D[_D_TAU_RAW, j], m_bar * rho3_hat, limit,
+                                     s_limit))
     return _fault_zero(status, i_tau, tau_hist, D, out)
 
 
@@ -251,9 +264,11 @@ def _itsm_tick(q, qd, dqd, ddqd, G, S, D, q_hist, tau_hist, k, first, a_vel, a_a
         D[_D_RHO3, j] = a_hat
         D[_D_K_HAT_DOT, j] = 0.0
         D[_D_PSI, j] = psi
-        out[j] = _back(j, u, q, G, S, D, q_hist, tau_hist, i_d, i_2d, i_tau, a_acc,
+        m_bar, limit = G[_G_M_BAR, j], G[_G_LIMIT, j]
+        out[j] = _back(j, u, q, m_bar, limit, S, D, q_hist, tau_hist, i_d, i_2d, i_tau, a_acc,
                        inv_eta_sq)
-        status = max(status, _health(j, s, integral, D[_D_TAU_RAW, j], a_hat, G, s_limit))
+        status = max(status, _health(s, integral, D[_D_TAU_RAW, j], m_bar * a_hat, limit,
+                                     s_limit))
     return _fault_zero(status, i_tau, tau_hist, D, out)
 
 
@@ -263,7 +278,7 @@ def k_hat_max(gains):
     ``k1 (1 + k2 theta_max)`` for the proposed law (10), with theta in ``[0, theta_max]``;
     the constant ``k1`` for Controller 2 (18).
     """
-    if hasattr(gains, 'theta_max'):
+    if gains.kind == 'aitsm':
         return gains.k1 * (1.0 + gains.k2 * gains.theta_max)
     return np.asarray(gains.k1, dtype=np.float64)
 
@@ -280,7 +295,6 @@ def integral_limit(gains):
     return INTEGRAL_TERM_LIMIT / k_hat_max(gains)
 
 
-_DERIVED_ROWS = {'integral_limit': integral_limit}
 
 
 @njit(cache=True)
@@ -297,7 +311,13 @@ def _store_clipped(out, tau, limit):
 
 
 class _TdeLaw:
-    """History, filters, TDE (14), the output clip and the guards shared by both laws.
+    """History, filters, TDE (14), the output clip and the guards shared by every law.
+
+    The ROS-free law object of :class:`aitsm_control.core.law_interface.Law`: a subclass
+    names its gain class, the rows its gains are packed into, the rows of its state and its
+    compiled tick (the signature of :func:`_aitsm_tick`); the rest (history, reset,
+    ``set_gains``, ``record_applied``, diagnostics) is shared. A law without a time-delay
+    estimate (``pid``) uses the history for its velocity only (``d = 1``).
 
     Attributes
     ----------
@@ -309,6 +329,10 @@ class _TdeLaw:
     gains_class = None
     _rows = ()
     _tick = None
+    #: Rows of the state array S; the first four are those of the paper's laws.
+    _n_state = 4
+    #: Rows packed from a function of the gains instead of a gain of that name.
+    _derived = {}
 
     def __init__(self, gains):
         if not isinstance(gains, self.gains_class):
@@ -321,7 +345,7 @@ class _TdeLaw:
         # slot (k-i) mod d.
         self._q_hist = np.zeros((2 * d, n))
         self._tau_hist = np.zeros((d, n))
-        self._state = np.zeros((4, n))
+        self._state = np.zeros((self._n_state, n))
         self._diag = np.zeros((len(DIAGNOSTIC_NAMES), n))
         self._diag_view = self._diag.view()
         self._diag_view.flags.writeable = False
@@ -331,11 +355,34 @@ class _TdeLaw:
     def _install(self, gains):
         self._gains = gains
         self._packed = np.ascontiguousarray(np.stack([
-            _DERIVED_ROWS[name](gains) if name in _DERIVED_ROWS else getattr(gains, name)
+            np.broadcast_to(self._derived[name](gains) if name in self._derived
+                            else getattr(gains, name), (self.n_joints,))
             for name in self._rows]), dtype=np.float64)
         self._a_vel = lowpass_coefficient(gains.velocity_cutoff_hz, self.dt)
-        self._a_acc = lowpass_coefficient(gains.acceleration_cutoff_hz, self.dt)
-        self._lam = getattr(gains, 'lam', 0.5)  # unused by Controller 2
+        self._a_acc = lowpass_coefficient(
+            getattr(gains, 'acceleration_cutoff_hz', 0.0), self.dt)
+        self._scalars = self._kernel_scalars(gains)
+
+    @staticmethod
+    def _kernel_scalars(gains):
+        """``(gamma1, gamma2, lambda)``: the scalar gains the kernel takes (0 if unused)."""
+        return (0.0, 0.0, 0.0)
+
+    def kernel_arguments(self):
+        """The arrays and numbers the compiled tick takes after the reference, in order.
+
+        ``(G, S, D, q_hist, tau_hist, k, first, a_vel, a_acc, dt, d, gamma1, gamma2, lam)``:
+        the law's own arrays (advanced in place by the tick), for a loop that calls the
+        kernel itself (:mod:`aitsm_control.simulation.closed_loop`).
+        """
+        return (self._packed, self._state, self._diag, self._q_hist, self._tau_hist,
+                self._k, self._first, self._a_vel, self._a_acc, self.dt, self.d) + \
+            tuple(self._scalars)
+
+    @property
+    def kernel(self):
+        """The compiled tick of this law (see :meth:`kernel_arguments`)."""
+        return self._tick
 
     @property
     def gains(self):
@@ -360,18 +407,31 @@ class _TdeLaw:
             raise TypeError(f'expected {self.gains_class.__name__}, got {type(gains).__name__}')
         old = self._gains
         for name in ('joint_names', 'dt', 'eta'):
-            if getattr(gains, name) != getattr(old, name):
+            if getattr(gains, name, None) != getattr(old, name, None):
                 raise ValueError(f'parameter {name!r} cannot change while running '
                                  f'({getattr(old, name)!r} -> {getattr(gains, name)!r})')
         self._install(gains)
-        if hasattr(gains, 'theta_max'):
-            # A smaller theta_max must not leave theta outside the new bounds.
-            np.clip(self._state[_S_THETA], 0.0, gains.theta_max, out=self._state[_S_THETA])
+        self._gains_swapped(gains)
+
+    def _gains_swapped(self, gains):
+        """Keep the state within what new gains allow (called by :meth:`set_gains`)."""
+
+    def _reset_state(self):
+        """The law's own state after a reset (the paper's laws: ``theta = theta0``)."""
+        self._state[_S_THETA] = self._gains.theta0
+
+    def _integral_bound(self):
+        """Bound of the ``integral`` diagnostic per joint, or None for a law without one."""
+        return self._packed[_G_INTEGRAL_LIMIT]
+
+    def _switching(self, j):
+        """Amplitude of joint j's switching term at the last step [N m] (0 if none)."""
+        return self._gains.m_bar[j] * self._diag[_D_RHO3, j]
 
     @property
     def integral_limit(self):
         """The anti-windup bound of the integral per joint, (n,) ndarray (a copy)."""
-        return self._packed[_G_INTEGRAL_LIMIT].copy()
+        return np.array(self._integral_bound(), dtype=np.float64)
 
     def reset(self, q0, tau0=None):
         """Clear the history before the first tick (``docs/law.md``, the reset).
@@ -401,7 +461,7 @@ class _TdeLaw:
         self._q_hist[:] = q0
         self._tau_hist[:] = np.clip(tau0, -limit, limit)
         self._state[:] = 0.0
-        self._state[_S_THETA] = self._gains.theta0
+        self._reset_state()
         self._diag[:] = 0.0
         self._k = 0
         self._first = True
@@ -437,12 +497,12 @@ class _TdeLaw:
             If an input does not have shape ``(n,)``.
         """
         tau = np.empty(self.n_joints)
-        g = self._gains
+        gamma1, gamma2, lam = self._scalars
         self.status = self._tick(
             self._vector(q, 'q'), self._vector(qd, 'qd'), self._vector(dqd, 'dqd'),
             self._vector(ddqd, 'ddqd'), self._packed, self._state, self._diag, self._q_hist,
             self._tau_hist, self._k, self._first, self._a_vel, self._a_acc, self.dt, self.d,
-            g.gamma1, g.gamma2, self._lam, tau)
+            gamma1, gamma2, lam, tau)
         self._k += 1
         self._first = False
         return tau
@@ -532,7 +592,7 @@ class _TdeLaw:
         problems = []
         for j, name in enumerate(g.joint_names):
             s, integral, raw = d[_D_S, j], d[_D_INTEGRAL, j], d[_D_TAU_RAW, j]
-            switching = g.m_bar[j] * d[_D_RHO3, j]
+            switching = self._switching(j)
             for label, value, unit, bound in (
                     ('s', s, 'rad/s', s_limit), ('integral', integral, '', math.inf),
                     ('tau_raw', raw, 'N m', RAW_TORQUE_FACTOR * limit[j]),
@@ -568,7 +628,9 @@ class _TdeLaw:
         out = {name: self._diag[i].copy() for i, name in enumerate(DIAGNOSTIC_NAMES)}
         out['saturated'] = np.abs(out['tau_raw']) > self._gains.effort_limit
         out['nonfinite'] = ~np.isfinite(out['tau_raw'])
-        out['integral_clamped'] = np.abs(out['integral']) >= self._packed[_G_INTEGRAL_LIMIT]
+        bound = self._integral_bound()
+        out['integral_clamped'] = (np.zeros(self.n_joints, dtype=bool) if bound is None
+                                   else np.abs(out['integral']) >= bound)
         return out
 
 
@@ -590,6 +652,15 @@ class AitsmController(_TdeLaw):
     gains_class = AitsmGains
     _rows = _AITSM_ROWS
     _tick = staticmethod(_aitsm_tick)
+    _derived = {'integral_limit': integral_limit}
+
+    @staticmethod
+    def _kernel_scalars(gains):
+        return (gains.gamma1, gains.gamma2, gains.lam)
+
+    def _gains_swapped(self, gains):
+        # A smaller theta_max must not leave theta outside the new bounds.
+        np.clip(self._state[_S_THETA], 0.0, gains.theta_max, out=self._state[_S_THETA])
 
 
 class ItsmController(_TdeLaw):
@@ -609,6 +680,23 @@ class ItsmController(_TdeLaw):
     gains_class = ItsmGains
     _rows = _ITSM_ROWS
     _tick = staticmethod(_itsm_tick)
+    _derived = {'integral_limit': integral_limit}
+
+    @staticmethod
+    def _kernel_scalars(gains):
+        # lambda is unused by Controller 2; 0.5 is what it was always given.
+        return (gains.gamma1, gains.gamma2, 0.5)
 
 
-CONTROLLER_CLASSES = {'aitsm': AitsmController, 'itsm': ItsmController}
+#: Rows of :data:`DIAGNOSTIC_NAMES` the paper's laws write, and their meaning.
+_SMC_DIAGNOSTICS = {
+    'e': 'position error qd - q [rad]', 'de': 'velocity error dqd - dq [rad/s]',
+    's': 'sliding variable [rad/s]', 'theta': 'adaptive variable [-]',
+    'k_hat': 'manifold gain [1/s]', 'rho3_hat': 'switching gain [rad/s^2]',
+    'k_hat_dot': 'rate of k_hat [1/s^2]', 'psi': 'psi of (12) [rad/s^2]',
+    'u': 'acceleration demand [rad/s^2]', 'w_hat': 'time-delay estimate (14) [N m]',
+    'ddq_delayed': 'acceleration eta ago [rad/s^2]', 'tau_raw': 'torque before the clip [N m]',
+    'tau': 'torque commanded [N m]', 'integral': 'manifold integral [rad]'}
+AITSM_DIAGNOSTICS = dict(_SMC_DIAGNOSTICS)
+ITSM_DIAGNOSTICS = dict(_SMC_DIAGNOSTICS, k_hat='the constant k1 [1/s]',
+                        rho3_hat='A_hat = k3 (1 + k4 theta) [rad/s^2]', k_hat_dot='0 [1/s^2]')

@@ -109,7 +109,9 @@ class ParamSpec:
         Why the default is not the paper's value (or where it comes from instead).
     default : object
         The package's default: the paper's value unless ``note`` says otherwise. For a
-        per-joint parameter a list, or one number meaning every joint.
+        per-joint parameter a list, or one number meaning every joint. A list is the
+        default of an arm with that many joints (the paper's 2); any other number of joints
+        takes its first value on every joint (:meth:`default_value`).
     read_only : bool
         Fixed once the node runs (it sizes the node's state or names its topics).
     choices : tuple of str
@@ -183,7 +185,7 @@ class ParamSpec:
             return f'an integer or a list of integers, each {must}'
         if self.kind == PER_JOINT:
             count = f'{n_joints} numbers' if n_joints is not None else 'numbers, one per joint,'
-            return f'a list of {count}, each {must}'
+            return f'a list of {count} (or one number for every joint), each {must}'
         if self.kind == NAMES:
             return 'a list of joint names'
         if self.kind == BOOL:
@@ -251,11 +253,19 @@ class ParamSpec:
     # ------------------------------------------------------------------ values
     def default_value(self, n_joints=None):
         """The default as a plain Python value: a list of ``n_joints`` floats for a per-joint
-        parameter (one number as default means every joint), a list of names, a float, ..."""
+        parameter, a list of names, a float, ...
+
+        A per-joint default given as one number means every joint. One given per joint
+        (the paper's values for its 2 joints) is used as it is for that many joints, or
+        with ``n_joints`` None; any other ``n_joints`` takes its first joint's value on every
+        joint, so that every default is valid for any number of joints.
+        """
         d = self.default
         if self.kind == PER_JOINT:
             if isinstance(d, (list, tuple, np.ndarray)):
-                return [float(v) for v in d]
+                if n_joints is None or len(d) == n_joints:
+                    return [float(v) for v in d]
+                return [float(d[0])] * n_joints
             if n_joints is None:
                 raise ValueError(f'parameter {self.name!r}: the number of joints is needed for '
                                  'its default')
@@ -355,14 +365,17 @@ class ParamSpec:
 
     def _parse_per_joint(self, value, n_joints):
         expected = f'{self.expected_text(n_joints)} [{self.unit}]'
-        if isinstance(value, (str, bytes, bool)) or not hasattr(value, '__len__'):
+        if _is_number(value) and n_joints is not None:
+            items = [value] * n_joints  # one number means every joint
+        elif isinstance(value, (str, bytes, bool)) or not hasattr(value, '__len__'):
             raise ValueError(f'{self._head(value)}: expected {expected}')
-        items = list(value)
+        else:
+            items = list(value)
         if not all(_is_number(v) for v in items):
             raise ValueError(f'{self._head(value)}: expected {expected}')
         if n_joints is not None and len(items) != n_joints:
             raise ValueError(f'{self._head(value)} has {len(items)} values, expected '
-                             f'{n_joints} (one per joint)')
+                             f'{n_joints} (one per joint) or one number for every joint')
         x = np.array(items, dtype=float)
         if not np.all(self.in_range(x)):
             raise self._out_of_range(value, x, 'each value ')

@@ -109,7 +109,8 @@ class ControllerParameters:
 
     Attributes
     ----------
-    kind : {'aitsm', 'itsm'}
+    kind : str
+        The ``controller_type``, a law of :data:`aitsm_control.core.LAWS`.
     rate_hz, dt : float [Hz], [s]
     n_joints : int
     joint_names : tuple of str
@@ -172,8 +173,9 @@ class ControllerParameters:
             self.sinusoid = make_reference(values, n)
             self.safety_values = safety.check_safety_values(self.safety_mapping(), n, dt)
         except ValueError as exc:
-            raise ValueError(f"{exc} (parameters not given take the paper's values for "
-                             f'{len(names_spec.default)} joints)') from None
+            raise ValueError(f'{exc} (parameters not given take their defaults: the '
+                             f"paper's values for {len(names_spec.default)} joints, the first "
+                             "joint's on every joint for another number)") from None
         self.joint_names = tuple(self.law.gains.joint_names)
         # Safety settings only go one way while running: the effort limit may be lowered,
         # never raised above what the node started with.
@@ -234,7 +236,7 @@ class ControllerParameters:
 
     def coerce(self, parameters):
         """Pre-set callback: integer values for double parameters become doubles."""
-        return coerce_to_declared(self._node, parameters)
+        return coerce_to_declared(self._node, parameters, self.n_joints)
 
     def on_set(self, parameters):
         """On-set callback: validate a proposed set as a whole; stage it if valid."""

@@ -30,7 +30,7 @@ from rclpy.exceptions import (
 )
 from rclpy.parameter import Parameter
 
-from aitsm_control.core import SPECS, SinusoidReference
+from aitsm_control.core import LAWS, SPECS, SinusoidReference
 from aitsm_control.core.gains import STRUCTURAL_GAINS
 from aitsm_control.core.schema import (
     BOOL,
@@ -63,8 +63,8 @@ TRIGGERS = ('timer', 'state')
 
 #: The controller's parameters that are not gains of the law.
 NODE_PARAMS = (
-    ParamSpec('controller_type', STRING, '-', 'Control law: aitsm = the proposed TDE-AITSM '
-              "law, itsm = the paper's Controller 2 (ITSM of [52] with TDE).",
+    ParamSpec('controller_type', STRING, '-', 'Control law: '
+              + ', '.join(law.summary for law in LAWS.values()) + '.',
               default='aitsm', read_only=True, choices=CONTROLLER_TYPES),
     ParamSpec('rate_hz', SCALAR, 'Hz', 'Control rate; the law runs with the nominal period '
               '1/rate_hz (paper: 1 ms sampling).', lower=0.0, lower_open=True, default=1000.0,
@@ -175,6 +175,16 @@ def _coerce_to_array(parameter, expected_type):
     return parameter
 
 
+def _spread_per_joint(parameter, expected_type, n_joints):
+    """One number given for a per-joint (double array) parameter: that number on every
+    joint, as :meth:`ParamSpec.parse` reads it (``k1: 0.3`` in a params file,
+    ``ros2 param set /controller k1 0.3``)."""
+    if n_joints and expected_type == Parameter.Type.DOUBLE_ARRAY and parameter.type_ in (
+            Parameter.Type.DOUBLE, Parameter.Type.INTEGER):
+        return Parameter(parameter.name, expected_type, [float(parameter.value)] * n_joints)
+    return parameter
+
+
 def coerce_to_double(parameter, expected_type):
     """An integer (array) given for a double (array) parameter, as a double (array).
 
@@ -237,8 +247,9 @@ def declare_parameters(node, specs, n_joints=None):
     for spec in specs:
         name, expected = spec.name, ros_type(spec)
         if name in overrides:
-            overrides[name] = _coerce_to_array(coerce_to_double(overrides[name], expected),
-                                               expected)
+            overrides[name] = _spread_per_joint(_coerce_to_array(
+                coerce_to_double(overrides[name], expected), expected), expected,
+                n_joints if spec.kind == PER_JOINT else None)
         default = spec.default_value(n_joints)
         desc = descriptor(spec, n_joints)
         empty_list = spec.kind in (STRINGS, INTEGERS) and not default
@@ -280,15 +291,18 @@ def _fill_empty_list(node, spec, value, n_joints):
         node.set_descriptor(spec.name, descriptor(spec, n_joints))
 
 
-def coerce_to_declared(node, parameters):
+def coerce_to_declared(node, parameters, n_joints=None):
     """Pre-set parameter callback: integer values for double parameters become doubles.
 
-    ``ros2 param set /simulator payload_kg 1`` sends an integer; it means 1.0 kg.
+    ``ros2 param set /simulator payload_kg 1`` sends an integer; it means 1.0 kg. With
+    ``n_joints``, one number for a double-array parameter becomes that number on every joint
+    (the per-joint parameters of the controller).
     """
     out = []
     for p in parameters:
         if node.has_parameter(p.name):
-            p = coerce_to_double(p, Parameter.Type(node.describe_parameter(p.name).type))
+            expected = Parameter.Type(node.describe_parameter(p.name).type)
+            p = _spread_per_joint(coerce_to_double(p, expected), expected, n_joints)
         out.append(p)
     return out
 
@@ -319,10 +333,10 @@ def gain_descriptor(spec, n_joints):
     return descriptor(spec, n_joints)
 
 
-def gain_default(spec):
+def gain_default(spec, n_joints=None):
     """The default of a gain (:meth:`ParamSpec.default_value`): lists for per-joint gains and
     names, a float for a scalar."""
-    return spec.default_value()
+    return spec.default_value(n_joints)
 
 
 def make_reference(values, n_joints):
@@ -359,7 +373,8 @@ def parameter_table_markdown(kind):
 
     Parameters
     ----------
-    kind : {'aitsm', 'itsm'}
+    kind : str
+        A ``controller_type`` of the law registry.
 
     Returns
     -------

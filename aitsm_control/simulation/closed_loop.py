@@ -2,8 +2,10 @@
 
 :func:`~aitsm_control.trials.offline.run_offline` steps the law and the simulated arm from
 Python, 15-20 us a tick. Here the same run is one numba function: every tick calls the
-law's own compiled kernel (``_aitsm_tick`` / ``_itsm_tick`` of :mod:`aitsm_control.core.laws`,
-on the packed gain and state arrays of the law object) and the plant's own
+law's own compiled kernel (``Law.kernel`` of the law registry, e.g. ``_aitsm_tick`` of
+:mod:`aitsm_control.core.laws`, on the packed arrays of the law object,
+``kernel_arguments()``; one loop is compiled per law, with its kernel built in) and the
+plant's own
 :func:`~aitsm_control.plant.dynamics.tick_batch`, so a change to either carries over, and
 accumulates the metrics of :func:`~aitsm_control.core.trial_metrics` as it goes. Neither
 the law nor the plant is written twice: the series are ``run_offline``'s numbers, and the
@@ -44,17 +46,14 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
-from aitsm_control.core import make_controller, window_mask
+from aitsm_control.core import LAWS, make_controller, window_mask
 from aitsm_control.core.laws import (
     _D_K_HAT,
     _D_RHO3,
     _D_S,
     _D_TAU_RAW,
     _D_THETA,
-    AitsmController,
-    ItsmController,
     _aitsm_tick,
-    _itsm_tick,
 )
 from aitsm_control.plant import FlexibleJointArm
 from aitsm_control.plant.dynamics import params_vector, tick_batch
@@ -71,9 +70,6 @@ DIVERGENCE_BOUND_RAD = 10.0
 #: as :func:`~aitsm_control.trials.report.summarize_run` counts ``saturation_fraction``
 #: (the law's clip returns the limit itself, so the tolerance only absorbs round-off).
 SATURATION_TOLERANCE = 1e-9
-
-# Law kernels by class; a law kind without an entry here cannot run in the fused loop.
-_LAW_KERNELS = {AitsmController: 0, ItsmController: 1}
 
 # Rows of the metric accumulator array A (_N_ACC, 2), per joint.
 (_A_SUM_E2, _A_MAX_E, _A_SUM_ET2, _A_MAX_ET, _A_SUM_TAU2, _A_SUM_DTAU2, _A_N_SAT,
@@ -101,18 +97,19 @@ def _kernel_sources(*kernels):
     return sorted(p for folder in folders for p in folder.glob('*.py'))
 
 
-def _make_closed_loop(stamp):
-    """Compile the loop with ``stamp`` as a closure constant.
+def _make_closed_loop(stamp, law_tick):
+    """Compile the loop of one law, with ``stamp`` and its kernel as closure constants.
 
     numba's cache of a function holds the code of the compiled functions it calls, but
     only notices changes to its own file; the key of a closure's cache entry includes the
-    closure's values. With the fingerprint of the law's and the plant's source files in the
-    closure, a change there (a new term in the law kernel) compiles the loop anew instead
-    of loading the old kernels from the cache.
+    closure's values. With the fingerprint of the laws' and the plant's source files in the
+    closure, a change there (a new term in a law kernel) compiles the loop anew instead
+    of loading the old kernels from the cache. ``law_tick`` is the law's compiled tick
+    (``Law.kernel``): each law gets its own loop, with its kernel called directly.
     """
 
     @njit(cache=True)
-    def closed_loop(kernel, qd, dqd, ddqd, G, S, D, q_hist, tau_hist, k_law, a_vel, a_acc, dt,
+    def closed_loop(qd, dqd, ddqd, G, S, D, q_hist, tau_hist, k_law, first, a_vel, a_acc, dt,
                      d, gamma1, gamma2, lam, x, nsub, buf, delay, lim, p, noise_seq, noisy, res,
                      qm, dqm, eff, sat_level, i_start, i_stop, bound, stop_early, record,
                      rec_q, rec_q_true, rec_tau, rec_effort, rec_theta, rec_k_hat, rec_rho3,
@@ -148,12 +145,8 @@ def _make_closed_loop(stamp):
                 for j in range(2):
                     rec_q[k, j] = q[j]
                     rec_q_true[k, j] = x[0, j]
-            if kernel == 0:
-                _aitsm_tick(q, qd[k], dqd[k], ddqd[k], G, S, D, q_hist, tau_hist, k_law + k,
-                            k == 0, a_vel, a_acc, dt, d, gamma1, gamma2, lam, cmd)
-            else:
-                _itsm_tick(q, qd[k], dqd[k], ddqd[k], G, S, D, q_hist, tau_hist, k_law + k,
-                           k == 0, a_vel, a_acc, dt, d, gamma1, gamma2, lam, cmd)
+            law_tick(q, qd[k], dqd[k], ddqd[k], G, S, D, q_hist, tau_hist, k_law + k,
+                     first and k == 0, a_vel, a_acc, dt, d, gamma1, gamma2, lam, cmd)
             law_ok = math.isfinite(D[_D_TAU_RAW, 0]) and math.isfinite(D[_D_TAU_RAW, 1])
             if not law_ok:
                 C[_C_NONFINITE] += 1
@@ -216,8 +209,16 @@ def _make_closed_loop(stamp):
 
 
 #: Fingerprint of the source files of the kernels the loop calls (core and plant).
-KERNEL_SOURCE_STAMP = _source_stamp(_kernel_sources(_aitsm_tick, _itsm_tick, tick_batch))
-_closed_loop = _make_closed_loop(KERNEL_SOURCE_STAMP)
+KERNEL_SOURCE_STAMP = _source_stamp(_kernel_sources(
+    _aitsm_tick, *(law.kernel for law in LAWS.values()), tick_batch))
+# The compiled loop of each law kernel, made on first use.
+_LOOPS = {}
+
+
+def _loop_for(kernel):
+    if kernel not in _LOOPS:
+        _LOOPS[kernel] = _make_closed_loop(KERNEL_SOURCE_STAMP, kernel)
+    return _LOOPS[kernel]
 
 
 def _setup(spec, controller_params, arm_params):
@@ -228,10 +229,7 @@ def _setup(spec, controller_params, arm_params):
     if controller.n_joints != 2:
         raise ValueError(f'joint_names has {controller.n_joints} joints; the simulated arm '
                          'has 2')
-    kernel = _LAW_KERNELS.get(type(controller))
-    if kernel is None:
-        raise ValueError(f'law {type(controller).__name__} has no kernel in the compiled '
-                         'closed loop')
+    kernel = controller.kernel
     params = arm_params.replace(payload_kg=spec.payload_kg)
     arm = FlexibleJointArm(params, dt=dt)
     arm.reset()
@@ -293,13 +291,12 @@ def _run(setup, record, stop_early, bound):
     series = {name: np.empty((m, 2)) for name in names}
     A = np.zeros((_N_ACC, 2))
     C = np.zeros(_N_COUNT, dtype=np.int64)
-    g = law.gains
+    loop = _loop_for(setup['kernel'])
     wall_start = time.perf_counter()
-    # The law object's own packed arrays (core.laws._TdeLaw._install / reset).
-    _closed_loop(
-        setup['kernel'], setup['qd'], setup['dqd'], setup['ddqd'], law._packed, law._state,
-        law._diag, law._q_hist, law._tau_hist, law._k, law._a_vel, law._a_acc, law.dt,
-        law.d, g.gamma1, g.gamma2, law._lam, plant['x'], plant['nsub'], plant['buf'],
+    # The law object's own packed arrays (core.laws._TdeLaw.kernel_arguments).
+    loop(
+        setup['qd'], setup['dqd'], setup['ddqd'], *law.kernel_arguments(), plant['x'],
+        plant['nsub'], plant['buf'],
         plant['delay'], plant['lim'], plant['p'], plant['noise_seq'], plant['noisy'],
         plant['res'], plant['qm'], plant['dqm'], plant['eff'],
         limit * (1.0 - SATURATION_TOLERANCE), setup['i_start'], setup['i_stop'],

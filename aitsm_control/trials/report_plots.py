@@ -20,7 +20,7 @@ __all__ = ['PLOT_POINTS', 'decimate_envelope', 'write_plots']
 #: Points per plotted line after decimation (min/max envelope, so chattering stays visible).
 PLOT_POINTS = 4000
 
-_COLORS = {'aitsm': 'tab:blue', 'itsm': 'tab:red'}
+_COLORS = {'aitsm': 'tab:blue', 'itsm': 'tab:red', 'pid': 'tab:green', 'tdc': 'tab:purple'}
 
 
 def decimate_envelope(t, y, max_points=PLOT_POINTS):

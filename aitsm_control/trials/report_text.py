@@ -10,6 +10,7 @@ the paper's values exist for its two.
 This module never imports rclpy.
 """
 
+from aitsm_control.core import LAWS
 from aitsm_control.trials.results import (
     LOST_TRACKING_AMPLITUDE_SHARE,
     LOST_TRACKING_SATURATION_SHARE,
@@ -23,7 +24,7 @@ __all__ = ['LABELS', 'MISSING', 'paper_tables_markdown', 'render_markdown', 'run
 #: What a missing value looks like in the report.
 MISSING = '—'
 
-LABELS = {'aitsm': 'Proposed', 'itsm': 'Controller 2'}
+LABELS = {kind: law.label for kind, law in LAWS.items()}
 
 #: Joints of the paper's tables (the arm it reports on); more joints in the runs add rows.
 PAPER_JOINTS = 2
@@ -69,13 +70,20 @@ def _table(header, rows):
     return lines
 
 
+def _kinds(runs):
+    """The paper's two laws, then every other law of the registry that has a run."""
+    present = {r['controller'] for r in runs}
+    return ('aitsm', 'itsm') + tuple(k for k in LAWS if k not in ('aitsm', 'itsm')
+                                     and k in present)
+
+
 def _comparison_table(runs, key):
     """Table 1 (key 'rmse_deg') or 2 ('maxe_deg'): rows law x joint, columns T."""
     header = ['(deg / period)'] + [f'T = {p:g} s' for p in TABLE_PERIODS_S]
     rows = []
     joints = _joints(runs)
     for joint in joints:
-        for kind in ('aitsm', 'itsm'):
+        for kind in _kinds(runs):
             row = [f'{LABELS[kind]} joint {joint + 1}']
             for period in TABLE_PERIODS_S:
                 run = find_run(runs, kind, 'one', period)
@@ -328,7 +336,7 @@ def render_markdown(results, figures=()):
     config = results.get('config') or {}
     if config:
         lines += ['', '## Configuration', '']
-        for key in ('aitsm', 'itsm'):
+        for key in LAWS:
             gains = config.get(key)
             if gains:
                 lines.append(f'- {LABELS[key]} ({key}): velocity_cutoff_hz '

@@ -3,8 +3,10 @@
 Scenario one tracks a sinusoid of period T = 40, 30 and 20 s with no payload; scenario two
 tracks T = 40 s with a 0.5 kg payload at the tip (the plant carries it, the controller is
 not told). Each is run with the proposed law (``aitsm``) and Controller 2 (``itsm``): eight
-runs. Every run lasts two periods and is scored over the second, ``[T, 2T)``, as the paper
-does, so that the start-up transient from the non-zero initial position (the simulator's
+runs, :data:`PAPER_MATRIX`. :data:`MATRIX` holds the same runs for every law of the
+registry (``pid``, ``tdc`` beside the paper's two), for ``trial --controller``. Every run
+lasts two periods and is scored over the second, ``[T, 2T)``, as the paper does, so that
+the start-up transient from the non-zero initial position (the simulator's
 ``initial_positions``, (5 deg, -5 deg) by default) is not part of the metrics.
 
 The reference amplitude is not given in the paper; 30 deg per joint about 0 is the
@@ -26,7 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from aitsm_control.core import CONTROLLER_KINDS, SinusoidReference
+from aitsm_control.core import CONTROLLER_KINDS, LAWS, SinusoidReference
 
 #: Reference amplitude per joint [deg] (an assumption: the paper does not state it).
 DEFAULT_AMPLITUDE_DEG = (30.0, 30.0)
@@ -46,7 +48,7 @@ SCENARIOS = ('one', 'two')
 EXCITATION_SCENARIO = 'excitation'
 
 #: Display names of the laws, as the paper's tables call them.
-CONTROLLER_LABELS = {'aitsm': 'Proposed', 'itsm': 'Controller 2'}
+CONTROLLER_LABELS = {kind: law.label for kind, law in LAWS.items()}
 
 
 def _pair(value, name):
@@ -163,18 +165,24 @@ class RunSpec:
         }
 
 
-def _build_matrix():
+#: The paper's two laws, the default of :func:`select_runs`.
+PAPER_LAWS = ('aitsm', 'itsm')
+
+
+def _build_matrix(kinds):
     runs = []
     for period in SCENARIO_ONE_PERIODS_S:
-        for kind in ('aitsm', 'itsm'):
+        for kind in kinds:
             runs.append(RunSpec(kind, 'one', period, 0.0))
-    for kind in ('aitsm', 'itsm'):
+    for kind in kinds:
         runs.append(RunSpec(kind, 'two', SCENARIO_TWO_PERIOD_S, SCENARIO_TWO_PAYLOAD_KG))
     return tuple(runs)
 
 
 #: The eight runs of the paper's Section IV-B, in the order of its tables.
-PAPER_MATRIX = _build_matrix()
+PAPER_MATRIX = _build_matrix(PAPER_LAWS)
+#: The same runs for every law of the registry.
+MATRIX = _build_matrix(CONTROLLER_KINDS)
 
 #: Every period that occurs in the matrix [s].
 MATRIX_PERIODS_S = tuple(sorted({r.period_s for r in PAPER_MATRIX}, reverse=True))
@@ -186,7 +194,8 @@ def select_runs(controllers=None, periods=None, scenarios=None):
     Parameters
     ----------
     controllers : iterable of str, optional
-        Subset of ``('aitsm', 'itsm')``; default both.
+        Laws of the registry (``aitsm``, ``itsm``, ``pid``, ``tdc``); default the paper's
+        two.
     periods : iterable of float, optional
         Subset of :data:`MATRIX_PERIODS_S` [s]; default all.
     scenarios : iterable of str, optional
@@ -222,7 +231,7 @@ def select_runs(controllers=None, periods=None, scenarios=None):
             raise ValueError(
                 f'period(s) {", ".join(f"{p:g}" for p in bad)} s not in the run matrix: '
                 f'choose from {", ".join(f"{p:g}" for p in MATRIX_PERIODS_S)}')
-    runs = tuple(r for r in PAPER_MATRIX
+    runs = tuple(r for r in (PAPER_MATRIX if controllers is None else MATRIX)
                  if (controllers is None or r.controller in controllers)
                  and (periods is None or r.period_s in periods)
                  and (scenarios is None or r.scenario in scenarios))

@@ -60,7 +60,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from aitsm_control.core import CONTROLLER_KINDS, load_params_file, trial_metrics
+from aitsm_control.core import CONTROLLER_KINDS, LAWS, load_params_file, trial_metrics
 from aitsm_control.plant import load_simulator_params
 from aitsm_control.trials.offline import check_consistent, default_jobs, run_matrix
 from aitsm_control.trials.report import LABELS, write_report
@@ -74,7 +74,8 @@ from aitsm_control.trials.scenarios import (
 
 PACKAGE = 'aitsm_control'
 MODES = ('offline', 'lockstep', 'realtime')
-DEFAULT_CONFIG_FILES = {'aitsm': 'aitsm.yaml', 'itsm': 'itsm.yaml', 'simulator': 'simulator.yaml'}
+DEFAULT_CONFIG_FILES = {**{kind: law.config_file for kind, law in LAWS.items()},
+                        'simulator': 'simulator.yaml'}
 
 
 #: Room the outputs need besides bags [bytes]: results.json, report.md and the figures
@@ -216,7 +217,7 @@ def build_parser():
                              'overwritten)')
     parser.add_argument('--controller', action='append', metavar='KIND',
                         help=f'law(s) to run: {", ".join(CONTROLLER_KINDS)}; repeatable or '
-                             'comma list (default both)')
+                             "comma list (default the paper's two, aitsm and itsm)")
     parser.add_argument('--period', action='append', metavar='T',
                         help='reference period(s) [s]: '
                              f'{", ".join(f"{p:g}" for p in MATRIX_PERIODS_S)}; repeatable or '
@@ -317,7 +318,7 @@ def _select(args, parser):
         args.excitation_kinds = ()
         if args.excitation:
             scenarios = [s for s in scenarios if s != EXCITATION_SCENARIO]
-            args.excitation_kinds = tuple(controllers or CONTROLLER_KINDS)
+            args.excitation_kinds = tuple(controllers or ('aitsm', 'itsm'))
         specs = (select_runs(controllers, periods, scenarios)
                  if scenarios or not args.excitation else ())
         if args.run_period is not None:

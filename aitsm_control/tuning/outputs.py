@@ -34,14 +34,18 @@ from .evaluation import PENALTY
 #: ``--pick`` rules: ``reference`` (default), ``cells``, ``tracking``, ``smoothness``,
 #: ``chattering=X`` (most accurate with chattering <= X N m), ``trial=N``.
 PICK_RULES = ('reference', 'cells', 'tracking', 'smoothness', 'chattering=X', 'trial=N')
-#: Labels of the four gain sets of the comparison, in table order.
-GAIN_SETS = (('aitsm', 'tuned'), ('itsm', 'paper'), ('itsm', 'tuned'), ('aitsm', 'paper'))
-_COLORS = {'aitsm': 'tab:blue', 'itsm': 'tab:red'}
+#: The gain sets of the comparison, in table order: the paper's laws, then the others
+#: (``paper`` is a law's base params file: the paper's gains, or a law's start gains).
+GAIN_SETS = (('aitsm', 'tuned'), ('itsm', 'paper'), ('itsm', 'tuned'), ('aitsm', 'paper'),
+             ('pid', 'tuned'), ('pid', 'paper'), ('tdc', 'tuned'), ('tdc', 'paper'))
+_COLORS = {'aitsm': 'tab:blue', 'itsm': 'tab:red', 'pid': 'tab:green', 'tdc': 'tab:purple'}
 
 
 def set_label(kind, which):
-    """``'Proposed, tuned'``, ``'Controller 2, paper gains'``, ..."""
-    return f'{LABELS[kind]}, {"tuned" if which == "tuned" else "paper gains"}'
+    """``'Proposed, tuned'``, ``'Controller 2, paper gains'``, ``'TDC, base gains'``..."""
+    if which == 'tuned':
+        return f'{LABELS[kind]}, tuned'
+    return f'{LABELS[kind]}, {"paper gains" if kind in ("aitsm", "itsm") else "base gains"}'
 
 
 # ----------------------------------------------------------------------------- the front
@@ -693,7 +697,7 @@ def render_report(info):
                   'Each run of the scenario set on the simulated arm (no perturbation), '
                   'scored as in the trial report, per joint.', '']
         lines += comparison_markdown(info['runs_by_set'], level=3).splitlines()
-        tuned = [run for kind in ('aitsm', 'itsm')
+        tuned = [run for kind in LABELS
                  for run in info['runs_by_set'].get((kind, 'tuned'), [])]
         if tuned:
             lines += ['', "## The trial report's tables, tuned gains", '',

@@ -1,8 +1,10 @@
 """The search space of ``tune``: every gain of a law's spec table, within its valid range.
 
-The space is built from the spec table (:data:`aitsm_control.core.gains.SPECS`), so a gain
-added there is searched without a change here. Each per-joint gain is searched per joint
-(one search dimension per joint), each scalar gain as one dimension.
+The space is built from the law's spec table (:data:`aitsm_control.core.LAWS`), so a gain
+added there is searched without a change here; a law's ``tune_held`` gains are held like the
+filters below, and its ``tune_ranges`` replace the default range of a gain. Each per-joint
+gain is searched per joint (one search dimension per joint), each scalar gain as one
+dimension.
 
 Left out, and held at the value of the base params file:
 
@@ -44,7 +46,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..core.gains import NAMES, PER_JOINT, SCALAR, SPECS
+from ..core import get_law
+from ..core.schema import NAMES, PER_JOINT, SCALAR, STRING
 
 #: Parameters never searched: the structure of the law and of its node.
 STRUCTURAL = ('joint_names', 'eta')
@@ -106,7 +109,7 @@ class SpaceError(ValueError):
 
 
 def _spec_map(kind):
-    return {s.name: s for s in SPECS[kind]}
+    return {s.name: s for s in get_law(kind).specs}
 
 
 def _paper_array(spec, base, n_joints):
@@ -222,13 +225,15 @@ class SearchSpace:
 
         self.kind = kind
         self.specs = _spec_map(kind)
+        law = get_law(kind)
+        held = FIXED_BY_DEFAULT + tuple(law.tune_held)
         self.base = dict(base)
         self.n_joints = len(self.base.get('joint_names', self.specs['joint_names'].default))
         self.dt = 1.0 / float(self.base.get('rate_hz', 1000.0))
         space, fix = dict(space or {}), dict(fix or {})
         for entry, names in (('--space', space), ('--fix', fix)):
             for name in names:
-                if name not in self.specs or self.specs[name].kind == NAMES:
+                if name not in self.specs or self.specs[name].kind in (NAMES, STRING):
                     raise SpaceError(f'{entry} {name}: not a gain of controller_type {kind!r} '
                                      f'(gains: {", ".join(self.gain_names())})')
                 if name in STRUCTURAL:
@@ -245,8 +250,8 @@ class SearchSpace:
         for name, value in fix.items():
             self.fixed[name] = self._fixed_value(name, value)
         self.searched = [n for n in self.specs if n not in STRUCTURAL and n not in fix
-                         and self.specs[n].kind != NAMES
-                         and (n not in FIXED_BY_DEFAULT or n in space)]
+                         and self.specs[n].kind not in (NAMES, STRING)
+                         and (n not in held or n in space)]
         self.ranges = {}
         for name in self.searched:
             spec = self.specs[name]
@@ -274,6 +279,9 @@ class SearchSpace:
             elif share:  # mu2, k3: within their own default range
                 self.ranges[name] = [Range(default_range(spec, p).lo, default_range(spec, p).hi,
                                            True) for p in per_joint]
+            elif name in law.tune_ranges:
+                lo, hi, log = law.tune_ranges[name]
+                self.ranges[name] = [Range(lo, hi, log) for _ in per_joint]
             else:
                 self.ranges[name] = [default_range(spec, p) for p in per_joint]
         self._tighten_pairs()
@@ -288,8 +296,8 @@ class SearchSpace:
 
     # ------------------------------------------------------------------ building
     def gain_names(self):
-        """Names of the law's gains (every spec entry but the joint names)."""
-        return [n for n, s in self.specs.items() if s.kind != NAMES]
+        """Names of the law's gains (every spec entry but the joint names and choices)."""
+        return [n for n, s in self.specs.items() if s.kind not in (NAMES, STRING)]
 
     def _fixed_value(self, name, value):
         spec = self.specs[name]
