@@ -36,6 +36,9 @@ LAW_TABLES_MARKERS = ('<!-- law parameter tables -->', '<!-- end of law paramete
 RESULTS_MARKERS = ('<!-- results table: offline -->', '<!-- end of results table -->')
 RESULTS_DOC_MARKERS = ('<!-- results tables: offline -->', '<!-- end of results tables -->')
 TUNED_MARKERS = ('<!-- tuned gains table -->', '<!-- end of tuned gains table -->')
+FOUR_LAWS_MARKERS = ('<!-- four laws table -->', '<!-- end of four laws table -->')
+#: The four laws, each with its gains from `tune` with the same budget.
+FOUR_LAW_SETS = (('aitsm', 'tuned'), ('itsm', 'tuned'), ('pid', 'tuned'), ('tdc', 'tuned'))
 #: The gain sets of the README's table of tuned gains, in row order.
 TUNED_SETS = (('aitsm', 'tuned'), ('itsm', 'paper'), ('itsm', 'tuned'))
 
@@ -95,11 +98,24 @@ def tuned_section():
     return comparison_markdown(runs, level=3, sets=TUNED_SETS, metrics=metrics)
 
 
+def four_laws_section():
+    """The table of the four laws with their tuned params files: RMSE and chattering."""
+    from aitsm_control.tuning.outputs import (
+        COMPARISON_METRICS,
+        comparison_markdown,
+        shipped_comparison,
+    )
+
+    runs = shipped_comparison(REPO / 'config', FOUR_LAW_SETS)
+    metrics = [m for m in COMPARISON_METRICS if m[0] != 'maxe_deg']
+    return comparison_markdown(runs, level=3, sets=FOUR_LAW_SETS, metrics=metrics)
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--results', type=Path, help='results.json of a full offline trial')
     parser.add_argument('--tuned', action='store_true',
-                        help='the table of the tuned params files (re-runs the matrix)')
+                        help='the tables of the tuned params files (re-runs the matrix)')
     args = parser.parse_args(argv)
     text = README.read_text()
     text = replace_section(text, PARAMS_MARKERS, parameter_table_markdown('aitsm'))
@@ -116,6 +132,10 @@ def main(argv=None):
                                                results_doc_section(results)))
     if args.tuned:
         text = replace_section(text, TUNED_MARKERS, tuned_section())
+        four = four_laws_section()
+        text = replace_section(text, FOUR_LAWS_MARKERS, four)
+        doc = RESULTS_DOC.read_text()
+        RESULTS_DOC.write_text(replace_section(doc, FOUR_LAWS_MARKERS, four))
     README.write_text(text)
     doc = CONTROLLER_DOC.read_text()
     doc = replace_section(doc, LOOP_MARKERS, loop_section())

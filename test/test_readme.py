@@ -66,6 +66,17 @@ def test_tuned_gains_table_matches_the_shipped_tuned_files():
         'README tuned-gains table is stale: python scripts/update_readme.py --tuned')
 
 
+@pytest.mark.slow
+def test_four_laws_table_matches_the_shipped_tuned_files():
+    # The matrix re-run with each law's gains from tune: README and docs/results.md.
+    up = _updater()
+    four = up.four_laws_section()
+    assert up.section(up.README.read_text(), up.FOUR_LAWS_MARKERS) == four, (
+        'README four-laws table is stale: python scripts/update_readme.py --tuned')
+    assert up.section(up.RESULTS_DOC.read_text(), up.FOUR_LAWS_MARKERS) == four, (
+        'docs/results.md four-laws table is stale: python scripts/update_readme.py --tuned')
+
+
 def test_readme_results_table_is_table_1_of_the_results_page():
     # The README shows one table; it must be the results page's Table 1, digit for digit.
     up = _updater()

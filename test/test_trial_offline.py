@@ -418,3 +418,22 @@ def test_full_disk_out_exits_2(tmpfs, capsys):
     assert 'the outputs need about 76 MiB' in err
     err = _bad_out(out / 'trial', capsys, '--mode', 'lockstep', '--record', 'state')
     assert 'the outputs need about 56 MiB' in err
+
+
+@pytest.mark.slow
+def test_cli_offline_runs_every_law_of_the_registry(tmp_path):
+    # trial --controller aitsm,itsm,pid,tdc: one run each, in the report's tables.
+    out = tmp_path / 'four'
+    proc = _cli('--mode', 'offline', '--out', str(out), '--period', '20', '--scenario', 'one',
+                '--controller', 'aitsm,itsm,pid,tdc', '--no-plots')
+    assert proc.returncode == 0, proc.stderr
+    results = json.loads((out / 'results.json').read_text())
+    assert [r['controller'] for r in results['runs']] == ['aitsm', 'itsm', 'pid', 'tdc']
+    assert set(results['config']) >= {'aitsm', 'itsm', 'pid', 'tdc'}
+    report = (out / 'report.md').read_text()
+    for label in ('Proposed', 'Controller 2', 'JTC PID', 'TDC'):
+        assert f'| {label} joint 1 |' in report and f'| {label} joint 2 |' in report
+    for run in results['runs']:
+        # Every law holds the arm on the paper's sinusoid (the trial report's rule: MAXE
+        # below half the 30 deg amplitude), with the shipped params files.
+        assert max(run['maxe_deg']) < 1.0, run

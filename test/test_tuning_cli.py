@@ -18,6 +18,7 @@ import pytest
 from optuna.trial import TrialState
 
 from aitsm_control.core import make_gains
+from aitsm_control.trials.report import LABELS
 from aitsm_control.trials.trial import load_controller_params
 from aitsm_control.tuning.cli import main
 
@@ -58,12 +59,13 @@ def _complete(study):
                   key=lambda t: t.number)
 
 
-def test_a_small_study_of_both_laws_writes_loadable_outputs(tmp_path):
+@pytest.mark.parametrize('laws', [('aitsm', 'itsm'), ('pid', 'tdc')])
+def test_a_small_study_of_two_laws_writes_loadable_outputs(tmp_path, laws):
     out = tmp_path / 'tuned'
-    run = _tune('--law', 'aitsm,itsm', '--trials', 4, '--out', out, '--workers', 1, *SHORT)
+    run = _tune('--law', ','.join(laws), '--trials', 4, '--out', out, '--workers', 1, *SHORT)
     assert run.returncode == 0, run.stderr
     summary = json.loads((out / 'tune.json').read_text())
-    for kind in ('aitsm', 'itsm'):
+    for kind in laws:
         path = out / f'{kind}_tuned.yaml'
         params = load_controller_params(path, kind)  # what trial --<kind>-params reads
         gains = make_gains(kind, params, 1e-3)
@@ -80,8 +82,8 @@ def test_a_small_study_of_both_laws_writes_loadable_outputs(tmp_path):
         # Both studies had the same budget.
         assert summary['studies'][kind]['complete'] == 4
         assert summary['studies'][kind]['budget'] == 4
-    # The paper's gains are each study's first trial, and the picked point is on the front.
-    for kind in ('aitsm', 'itsm'):
+    # The base gains are each study's first trial, and the picked point is on the front.
+    for kind in laws:
         study = _study(_journal(out), f'tune-{kind}')
         first = _complete(study)[0]
         assert first.number == 0 and first.user_attrs['base_point']
@@ -89,7 +91,10 @@ def test_a_small_study_of_both_laws_writes_loadable_outputs(tmp_path):
         assert summary['picks'][kind]['number'] in front
     report = (out / 'report.md').read_text()
     assert '## Fronts' in report and 'Which law wins where' in report
-    assert 'Tuned proposed law against the paper-gain Controller 2' in report
+    if 'aitsm' in laws:
+        assert 'Tuned proposed law against the paper-gain Controller 2' in report
+    for kind in laws:
+        assert f'{LABELS[kind]}, tuned' in report  # the re-run tables hold every law tuned
     for name in ('fronts.png', 'history.png', 'errors.png'):
         assert (out / name).stat().st_size > 10000
 

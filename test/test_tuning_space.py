@@ -7,7 +7,7 @@ import numpy as np
 import optuna
 import pytest
 
-from aitsm_control.core import SPECS, load_params_file, make_gains
+from aitsm_control.core import LAWS, SPECS, load_params_file, make_gains
 from aitsm_control.core.gains import PER_JOINT, ParamSpec
 from aitsm_control.tuning.space import (
     FIXED_BY_DEFAULT,
@@ -21,7 +21,7 @@ from aitsm_control.tuning.space import (
 REPO_ROOT = str(Path(__file__).resolve().parents[1])
 
 optuna.logging.set_verbosity(optuna.logging.WARNING)
-KINDS = ('aitsm', 'itsm')
+KINDS = ('aitsm', 'itsm', 'pid', 'tdc')
 
 
 def _base(kind):
@@ -43,8 +43,9 @@ def _samples(space, n, seed):
 @pytest.mark.parametrize('kind', KINDS)
 def test_every_gain_but_the_fixed_ones_is_searched_per_joint(kind):
     space = SearchSpace(kind, _base(kind))
-    gains = {s.name: s for s in SPECS[kind] if s.kind != 'names'}
-    expected = [n for n in gains if n not in STRUCTURAL and n not in FIXED_BY_DEFAULT]
+    gains = {s.name: s for s in SPECS[kind] if s.kind not in ('names', 'string')}
+    held = FIXED_BY_DEFAULT + LAWS[kind].tune_held
+    expected = [n for n in gains if n not in STRUCTURAL and n not in held]
     assert space.searched == expected
     dims = [(d.gain, d.joint) for d in space.dimensions]
     for name in expected:
@@ -63,7 +64,9 @@ def test_default_ranges_are_a_factor_each_way_of_the_paper_value(kind):
             continue
         spec = specs[d.gain]
         paper = base[d.gain] if d.joint is None else base[d.gain][d.joint]
-        if (spec.lower, spec.upper) == (0.0, 1.0):  # a fractional power: 5 % in from each end
+        if d.gain in LAWS[kind].tune_ranges:  # the law's own default range
+            assert (d.lo, d.hi, d.log) == LAWS[kind].tune_ranges[d.gain]
+        elif (spec.lower, spec.upper) == (0.0, 1.0):  # a fractional power: 5 % in from each end
             assert (d.lo, d.hi, d.log) == pytest.approx((0.05, 0.95, False))
         else:
             assert d.log
@@ -101,13 +104,14 @@ def test_every_sample_is_a_valid_gain_set(kind, space_args, fix_args):
     for gains in _samples(space, 200, seed=7):
         params = space.to_params(gains, check=False)
         make_gains(kind, params, 1e-3)  # raises on any refusal
-        # The switching term within the drive: m_bar k3 (1 + k4 theta) <= effort_limit.
-        theta = params['theta_max' if kind == 'aitsm' else 'theta0']
-        amplitude = np.multiply(params['m_bar'], params['k3']) * (
-            1.0 + np.multiply(params['k4'], theta))
-        assert np.all(amplitude <= np.asarray(params['effort_limit'])), amplitude
         for name, value in fix_args.items():
             np.testing.assert_allclose(params[name], value)
+        if kind in ('aitsm', 'itsm'):
+            # The switching term within the drive: m_bar k3 (1 + k4 theta) <= effort_limit.
+            theta = params['theta_max' if kind == 'aitsm' else 'theta0']
+            amplitude = np.multiply(params['m_bar'], params['k3']) * (
+                1.0 + np.multiply(params['k4'], theta))
+            assert np.all(amplitude <= np.asarray(params['effort_limit'])), amplitude
         for d in space.dimensions:
             if d.share:
                 continue

@@ -64,7 +64,10 @@ class Law:
     tune_ranges : mapping of str to (float, float, bool)
         Default search range ``(lo, hi, log)`` of a gain, in place of ``[p/10, 10 p]``.
     config_file : str
-        Its params file in ``config/`` (the gains ``trial`` and ``tune`` start from).
+        Its params file in ``config/`` (the gains ``trial`` runs and ``tune`` starts from).
+    tuned_config_file : str
+        Its params file in ``config/`` with gains from ``tune`` (the comparison of the laws
+        tuned with the same budget).
     """
 
     kind: str
@@ -77,6 +80,7 @@ class Law:
     tune_held: tuple = ()
     tune_ranges: dict = field(default_factory=dict)
     config_file: str = ''
+    tuned_config_file: str = ''
 
     @property
     def kernel(self):

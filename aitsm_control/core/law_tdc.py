@@ -130,4 +130,5 @@ LAW = Law(
                  'w_hat': 'time-delay estimate tau(t - eta) - m_bar ddq(t - eta) [N m]',
                  'ddq_delayed': 'acceleration eta ago [rad/s^2]',
                  'tau_raw': 'torque before the clip [N m]', 'tau': 'torque commanded [N m]'},
-    config_file='tdc.yaml')
+    # config/tdc.yaml holds gains from tune: there are no paper gains to ship beside them.
+    config_file='tdc.yaml', tuned_config_file='tdc.yaml')

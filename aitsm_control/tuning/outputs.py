@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from ..core import LAWS
 from ..trials.report import (
     LABELS,
     MISSING,
@@ -320,7 +321,9 @@ def metrics_entry(spec, metrics):
 def shipped_comparison(config_dir, sets=GAIN_SETS):
     """The paper's matrix with the package's paper-gain and tuned params files.
 
-    Reads ``<kind>.yaml`` (the paper's gains), ``<kind>_tuned.yaml`` and ``simulator.yaml``
+    Reads each law's ``config_file`` (``<kind>.yaml``, the paper's gains) for ``paper`` and
+    its ``tuned_config_file`` (``<kind>_tuned.yaml``; ``pid.yaml``, ``tdc.yaml``) for
+    ``tuned``, and ``simulator.yaml``
     from ``config_dir`` and runs each gain set of ``sets`` over the matrix in the compiled
     loop: what the README's table of tuned gains shows.
 
@@ -337,7 +340,8 @@ def shipped_comparison(config_dir, sets=GAIN_SETS):
     arm = load_simulator_params(config_dir / 'simulator.yaml')
     out = {}
     for kind, which in sets:
-        name = f'{kind}.yaml' if which == 'paper' else f'{kind}_tuned.yaml'
+        law = LAWS[kind]
+        name = law.config_file if which == 'paper' else law.tuned_config_file
         params = load_controller_params(config_dir / name, kind)
         out[(kind, which)] = [metrics_entry(spec, run_metrics(spec, params, arm))
                               for spec in scenario_set(kind)]
