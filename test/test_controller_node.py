@@ -599,7 +599,8 @@ class TestRunningController:
                             'reference_period', 'effort_limit'])
         assert d['k1'].type == ParameterType.PARAMETER_DOUBLE_ARRAY
         assert '[1/s]' in d['k1'].description and 'paper: [0.2, 0.4]' in d['k1'].description
-        assert d['k1'].additional_constraints == '2 values (one per joint), each in (0, 10]'
+        assert d['k1'].additional_constraints == ('2 values (one per joint) or one number for '
+                                                   'every joint, each in (0, 10]')
         assert not d['k1'].read_only
         (rng,) = d['gamma1'].floating_point_range
         assert (rng.from_value, rng.to_value) == (0.0, 1.0)

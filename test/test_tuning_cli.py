@@ -233,7 +233,7 @@ def bad_sim(tmp_path):
 
 
 @pytest.mark.parametrize('args, phrase', [
-    (['--law', 'pid'], '--law pid: expected aitsm or itsm'),
+    (['--law', 'lqr'], '--law lqr: expected one of aitsm, itsm, pid, tdc'),
     (['--trials', '0'], '--trials 0: must be at least 1'),
     (['--workers', '0'], '--workers 0: must be at least 1'),
     (['--space', 'k9=0:1'], '--space k9: not a gain of aitsm'),

@@ -218,7 +218,8 @@ class ParamSpec:
     def constraints(self, n_joints=None):
         """The descriptor's ``additional_constraints``: the valid values in words.
 
-        E.g. ``'2 values (one per joint), each in > 0'``, ``'in (0, 1)'``,
+        E.g. ``'2 values (one per joint) or one number for every joint, each in > 0'``,
+        ``'in (0, 1)'``,
         ``'one of: aitsm, itsm; read-only'``.
         """
         rng = self.range_text()
@@ -226,7 +227,7 @@ class ParamSpec:
             rng = f'in {rng}'
         if self.kind == PER_JOINT:
             count = f'{n_joints} values' if n_joints is not None else 'values'
-            text = f'{count} (one per joint), each {rng}'
+            text = f'{count} (one per joint) or one number for every joint, each {rng}'
         elif self.kind == INTEGERS:
             text = f'a list of integers, each {rng}'
         else:

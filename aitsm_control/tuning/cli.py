@@ -2,8 +2,9 @@
 
 Usage::
 
-    tune --law aitsm[,itsm] --trials N --out DIR [--sim-params PATH]
-         [--aitsm-params PATH] [--itsm-params PATH] [--scenario one,two] [--period T,...]
+    tune --law KIND[,KIND...] --trials N --out DIR [--sim-params PATH]
+         [--aitsm-params PATH] [--itsm-params PATH] [--pid-params PATH] [--tdc-params PATH]
+         [--scenario one,two] [--period T,...]
          [--space NAME=LO:HI ...] [--fix NAME=VALUE ...] [--robust P [--robust-arms K]]
          [--workers N] [--storage URL] [--study NAME] [--sampler tpe|nsga2|random]
          [--seed S] [--pick RULE] [--no-plots]
@@ -84,7 +85,8 @@ def build_parser():
     """The argument parser of ``tune``."""
     p = argparse.ArgumentParser(
         prog='tune',
-        description='Search the gains of the proposed TDE-AITSM law and/or Controller 2 on the '
+        description="Search the gains of the proposed TDE-AITSM law, Controller 2, JTC's "
+                    'effort PID or plain TDC on the '
                     'simulated arm, two objectives: tracking (mean RMSE) and smoothness '
                     '(mean chattering index). One optuna study per law, the same budget each.')
     p.add_argument('--law', default='aitsm', metavar='KIND[,KIND]',
@@ -218,8 +220,8 @@ def _prepare(args):
     laws = _split([args.law])
     bad = [k for k in laws if k not in CONTROLLER_KINDS]
     if not laws or bad:
-        raise UsageError(f'--law {args.law}: expected {" or ".join(CONTROLLER_KINDS)}, or '
-                         'both as a comma list')
+        raise UsageError(f'--law {args.law}: expected one of {", ".join(CONTROLLER_KINDS)}, '
+                         'or several as a comma list')
     laws = list(dict.fromkeys(laws))
     if args.trials < 1:
         raise UsageError(f'--trials {args.trials}: must be at least 1')
