@@ -32,9 +32,13 @@ CONTROLLER_DOC = REPO / 'docs' / 'controller.md'
 PARAMS_MARKERS = ('<!-- controller parameter table: aitsm -->',
                   '<!-- end of controller parameter table -->')
 LOOP_MARKERS = ('<!-- loop parameter table -->', '<!-- end of loop parameter table -->')
+LAW_TABLES_MARKERS = ('<!-- law parameter tables -->', '<!-- end of law parameter tables -->')
 RESULTS_MARKERS = ('<!-- results table: offline -->', '<!-- end of results table -->')
 RESULTS_DOC_MARKERS = ('<!-- results tables: offline -->', '<!-- end of results tables -->')
 TUNED_MARKERS = ('<!-- tuned gains table -->', '<!-- end of tuned gains table -->')
+FOUR_LAWS_MARKERS = ('<!-- four laws table -->', '<!-- end of four laws table -->')
+#: The four laws, each with its gains from `tune` with the same budget.
+FOUR_LAW_SETS = (('aitsm', 'tuned'), ('itsm', 'tuned'), ('pid', 'tuned'), ('tdc', 'tuned'))
 #: The gain sets of the README's table of tuned gains, in row order.
 TUNED_SETS = (('aitsm', 'tuned'), ('itsm', 'paper'), ('itsm', 'tuned'))
 
@@ -53,6 +57,20 @@ def replace_section(text, markers, body):
 def loop_section():
     """docs/controller.md's table of the loop parameters (executor, timer, real-time)."""
     return markdown_table(TIMING_PARAMS)
+
+
+def law_tables_section():
+    """docs/controller.md's parameter table of every law of the registry."""
+    from aitsm_control.core import LAWS
+
+    parts = []
+    for kind, law in LAWS.items():
+        parts.append(f'### Parameters of `controller_type: {kind}`\n\n'
+                     f'{law.label}: generated from its spec table by '
+                     f"`aitsm_control.ros.parameters.parameter_table_markdown('{kind}')`. "
+                     '`ros2 param describe` shows the same information.\n\n'
+                     + parameter_table_markdown(kind))
+    return '\n'.join(parts)
 
 
 def results_doc_section(results):
@@ -80,11 +98,24 @@ def tuned_section():
     return comparison_markdown(runs, level=3, sets=TUNED_SETS, metrics=metrics)
 
 
+def four_laws_section():
+    """The table of the four laws with their tuned params files: RMSE and chattering."""
+    from aitsm_control.tuning.outputs import (
+        COMPARISON_METRICS,
+        comparison_markdown,
+        shipped_comparison,
+    )
+
+    runs = shipped_comparison(REPO / 'config', FOUR_LAW_SETS)
+    metrics = [m for m in COMPARISON_METRICS if m[0] != 'maxe_deg']
+    return comparison_markdown(runs, level=3, sets=FOUR_LAW_SETS, metrics=metrics)
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--results', type=Path, help='results.json of a full offline trial')
     parser.add_argument('--tuned', action='store_true',
-                        help='the table of the tuned params files (re-runs the matrix)')
+                        help='the tables of the tuned params files (re-runs the matrix)')
     args = parser.parse_args(argv)
     text = README.read_text()
     text = replace_section(text, PARAMS_MARKERS, parameter_table_markdown('aitsm'))
@@ -101,9 +132,14 @@ def main(argv=None):
                                                results_doc_section(results)))
     if args.tuned:
         text = replace_section(text, TUNED_MARKERS, tuned_section())
+        four = four_laws_section()
+        text = replace_section(text, FOUR_LAWS_MARKERS, four)
+        doc = RESULTS_DOC.read_text()
+        RESULTS_DOC.write_text(replace_section(doc, FOUR_LAWS_MARKERS, four))
     README.write_text(text)
     doc = CONTROLLER_DOC.read_text()
-    CONTROLLER_DOC.write_text(replace_section(doc, LOOP_MARKERS, loop_section()))
+    doc = replace_section(doc, LOOP_MARKERS, loop_section())
+    CONTROLLER_DOC.write_text(replace_section(doc, LAW_TABLES_MARKERS, law_tables_section()))
 
 
 if __name__ == '__main__':

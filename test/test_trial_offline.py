@@ -77,13 +77,13 @@ def test_select_runs_filters_and_refuses_empty_or_unknown():
     with pytest.raises(ValueError, match=r'period\(s\) -1, 0: must be finite numbers > 0'):
         select_runs(periods=[-1, 0])
     with pytest.raises(ValueError, match='unknown controller'):
-        select_runs(controllers=['pid'])
+        select_runs(controllers=['lqr'])
     with pytest.raises(ValueError, match='unknown scenario'):
         select_runs(scenarios=['three'])
 
 
 @pytest.mark.parametrize('field, value, message', [
-    ('controller', 'pid', 'controller'), ('period_s', 0.0, 'period_s'),
+    ('controller', 'lqr', 'controller'), ('period_s', 0.0, 'period_s'),
     ('payload_kg', -1.0, 'payload_kg'), ('n_periods', 0, 'n_periods'),
     ('amplitude_deg', (math.nan, 1.0), 'amplitude_deg'),
 ])
@@ -247,7 +247,7 @@ def test_load_controller_params_checks_the_kind(tmp_path):
 @pytest.mark.parametrize('argv, message', [
     (['--period', '0'], 'period(s) 0: must be finite numbers > 0'),
     (['--period', 'abc'], "--period: not a number: 'abc'"),
-    (['--controller', 'pid'], 'unknown controller(s) pid'),
+    (['--controller', 'lqr'], 'unknown controller(s) lqr'),
     (['--scenario', 'two', '--period', '20'], 'no run of the matrix matches'),
     (['--jobs', '0'], '--jobs 0: must be >= 1'),
     (['--aitsm-params', '/nonexistent/a.yaml'], 'params file not found: /nonexistent/a.yaml'),
@@ -423,6 +423,25 @@ def test_full_disk_out_exits_2(tmpfs, capsys):
     assert 'the outputs need about 76 MiB' in err
     err = _bad_out(out / 'trial', capsys, '--mode', 'lockstep', '--record', 'state')
     assert 'the outputs need about 56 MiB' in err
+
+
+@pytest.mark.slow
+def test_cli_offline_runs_every_law_of_the_registry(tmp_path):
+    # trial --controller aitsm,itsm,pid,tdc: one run each, in the report's tables.
+    out = tmp_path / 'four'
+    proc = _cli('--mode', 'offline', '--out', str(out), '--period', '20', '--scenario', 'one',
+                '--controller', 'aitsm,itsm,pid,tdc', '--no-plots')
+    assert proc.returncode == 0, proc.stderr
+    results = json.loads((out / 'results.json').read_text())
+    assert [r['controller'] for r in results['runs']] == ['aitsm', 'itsm', 'pid', 'tdc']
+    assert set(results['config']) >= {'aitsm', 'itsm', 'pid', 'tdc'}
+    report = (out / 'report.md').read_text()
+    for label in ('Proposed', 'Controller 2', 'JTC PID', 'TDC'):
+        assert f'| {label} joint 1 |' in report and f'| {label} joint 2 |' in report
+    for run in results['runs']:
+        # Every law holds the arm on the paper's sinusoid (the trial report's rule: MAXE
+        # below half the 30 deg amplitude), with the shipped params files.
+        assert max(run['maxe_deg']) < 1.0, run
 
 
 # ----------------------------------------------------------------------------- any arm

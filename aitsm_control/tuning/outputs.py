@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from ..core import LAWS
 from ..trials.report import (
     LABELS,
     MISSING,
@@ -34,14 +35,18 @@ from .evaluation import PENALTY
 #: ``--pick`` rules: ``reference`` (default), ``cells``, ``tracking``, ``smoothness``,
 #: ``chattering=X`` (most accurate with chattering <= X N m), ``trial=N``.
 PICK_RULES = ('reference', 'cells', 'tracking', 'smoothness', 'chattering=X', 'trial=N')
-#: Labels of the four gain sets of the comparison, in table order.
-GAIN_SETS = (('aitsm', 'tuned'), ('itsm', 'paper'), ('itsm', 'tuned'), ('aitsm', 'paper'))
-_COLORS = {'aitsm': 'tab:blue', 'itsm': 'tab:red'}
+#: The gain sets of the comparison, in table order: the paper's laws, then the others
+#: (``paper`` is a law's base params file: the paper's gains, or a law's start gains).
+GAIN_SETS = (('aitsm', 'tuned'), ('itsm', 'paper'), ('itsm', 'tuned'), ('aitsm', 'paper'),
+             ('pid', 'tuned'), ('pid', 'paper'), ('tdc', 'tuned'), ('tdc', 'paper'))
+_COLORS = {'aitsm': 'tab:blue', 'itsm': 'tab:red', 'pid': 'tab:green', 'tdc': 'tab:purple'}
 
 
 def set_label(kind, which):
-    """``'Proposed, tuned'``, ``'Controller 2, paper gains'``, ..."""
-    return f'{LABELS[kind]}, {"tuned" if which == "tuned" else "paper gains"}'
+    """``'Proposed, tuned'``, ``'Controller 2, paper gains'``, ``'TDC, base gains'``..."""
+    if which == 'tuned':
+        return f'{LABELS[kind]}, tuned'
+    return f'{LABELS[kind]}, {"paper gains" if kind in ("aitsm", "itsm") else "base gains"}'
 
 
 # ----------------------------------------------------------------------------- the front
@@ -322,7 +327,9 @@ def metrics_entry(spec, metrics):
 def shipped_comparison(config_dir, sets=GAIN_SETS):
     """The paper's matrix with the package's paper-gain and tuned params files.
 
-    Reads ``<kind>.yaml`` (the paper's gains), ``<kind>_tuned.yaml`` and ``simulator.yaml``
+    Reads each law's ``config_file`` (``<kind>.yaml``, the paper's gains) for ``paper`` and
+    its ``tuned_config_file`` (``<kind>_tuned.yaml``; ``pid.yaml``, ``tdc.yaml``) for
+    ``tuned``, and ``simulator.yaml``
     from ``config_dir`` and runs each gain set of ``sets`` over the matrix in the compiled
     loop: what the README's table of tuned gains shows.
 
@@ -339,7 +346,8 @@ def shipped_comparison(config_dir, sets=GAIN_SETS):
     arm = load_simulator_params(config_dir / 'simulator.yaml')
     out = {}
     for kind, which in sets:
-        name = f'{kind}.yaml' if which == 'paper' else f'{kind}_tuned.yaml'
+        law = LAWS[kind]
+        name = law.config_file if which == 'paper' else law.tuned_config_file
         params = load_controller_params(config_dir / name, kind)
         out[(kind, which)] = [metrics_entry(spec, run_metrics(spec, params, arm))
                               for spec in scenario_set(kind)]
@@ -709,7 +717,7 @@ def render_report(info):
                   'Each run of the scenario set on the simulated arm (no perturbation), '
                   'scored as in the trial report, per joint.', '']
         lines += comparison_markdown(info['runs_by_set'], level=3).splitlines()
-        tuned = [run for kind in ('aitsm', 'itsm')
+        tuned = [run for kind in LABELS
                  for run in info['runs_by_set'].get((kind, 'tuned'), [])]
         if tuned:
             lines += ['', "## The trial report's tables, tuned gains", '',
