@@ -12,6 +12,9 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', glob('config/*.yaml')),
+        # the model files of the model-file arms, where their params files expect them
+        ('share/' + package_name + '/config/models', glob('config/models/*.xml')),
+        ('share/' + package_name + '/config/models/panda', glob('config/models/panda/*')),
         ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
     ],
     install_requires=['setuptools'],

@@ -155,7 +155,9 @@ def test_install_layout(which, request):
     marker = ws.prefix / 'share' / 'ament_index' / 'resource_index' / 'packages' / PACKAGE
     assert marker.is_file()
     assert (ws.share / 'package.xml').is_file()
-    for name in ('aitsm.yaml', 'itsm.yaml', 'simulator.yaml'):
+    for name in ('aitsm.yaml', 'itsm.yaml', 'simulator.yaml', 'simulator_panda.yaml',
+                 'simulator_paper_mjcf.yaml', 'models/paper_arm.xml', 'models/panda/panda.urdf',
+                 'models/panda/LICENSE', 'models/panda/README.md'):
         assert (ws.share / 'config' / name).is_file(), name
     for name in ('sim_and_controller.launch.py', 'controller.launch.py'):
         assert (ws.share / 'launch' / name).is_file(), name

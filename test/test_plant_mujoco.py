@@ -429,3 +429,19 @@ def test_mass_matrix_of_the_pendulum_and_the_planar_arm():
     np.testing.assert_allclose(m[2, 2], 1.0 * 0.10 ** 2 + 0.0033333 + 0.01, rtol=1e-12)
     np.testing.assert_allclose(m, m.T, rtol=0, atol=1e-15)
     assert np.all(np.linalg.eigvalsh(m) > 0.0)
+
+
+def test_an_unstable_step_makes_the_state_nan(tmp_path, monkeypatch):
+    # A cable far too stiff for the step (h sqrt(k_p / I) = 100): MuJoCo finds the
+    # accelerations huge and resets its data; the arm reports NaN instead of a restart.
+    monkeypatch.chdir(tmp_path)  # MuJoCo writes its warning to MUJOCO_LOG.TXT here
+    arm = pendulum(elastic_transmission=True, motor_inertia=1e-3, motor_damping=0.0,
+                   cable_stiffness=1e7, cable_damping=0.0)
+    arm.reset([0.5])
+    for _ in range(50):
+        arm.step([0.0])
+    assert np.all(np.isnan(arm.q)) and np.all(np.isnan(arm.measure()[0]))
+    arm.reset([0.5])  # a reset starts it afresh
+    np.testing.assert_array_equal(arm.q, [0.5])
+    arm.step(arm.gravity_torque([0.5]))
+    assert np.all(np.isfinite(arm.q))

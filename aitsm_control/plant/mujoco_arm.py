@@ -58,6 +58,7 @@ __all__ = ['MujocoArm', 'load_model']
 _MOTOR = (int(mujoco.mjtGain.mjGAIN_FIXED), int(mujoco.mjtBias.mjBIAS_NONE),
           int(mujoco.mjtDyn.mjDYN_NONE))
 _ACTUATED_TYPES = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
+_BAD_QACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
 
 
 # ---------------------------------------------------------------------- loading
@@ -336,6 +337,9 @@ class MujocoArm:
         self._qpos = self._d.qpos
         self._qvel = self._d.qvel
         self._qfrc = self._d.qfrc_applied
+        # MuJoCo's count of unstable steps (after which it resets the data itself)
+        self._bad_qacc = self._d.warning[_BAD_QACC]
+        self._bad_seen = 0
         # motor angle and rate, cable torque of the substep, applied torque
         self._js = np.zeros((4, n))
         self._phi, self._dphi, self._u = self._js[_S_PHI], self._js[_S_DPHI], self._js[_S_U]
@@ -442,7 +446,8 @@ class MujocoArm:
         """Put the arm at rest at ``q0`` (n,) [rad] (default ``initial_positions``), held by
         its gravity torque; time, delay line and noise generator restarted."""
         q0 = self._q_init if q0 is None else self._vector('q0', q0)
-        mujoco.mj_resetData(self._m, self._d)
+        mujoco.mj_resetData(self._m, self._d)  # warnings too
+        self._bad_seen = 0
         self._qpos[self._qadr] = q0
         self._qfrc[:] = 0.0
         hold_exact = self.gravity_torque(q0)
@@ -488,9 +493,22 @@ class MujocoArm:
             mujoco.mj_step(self._m, self._d, self._nsub)
         else:
             self._integrate()
+        if self._bad_qacc.number != self._bad_seen:
+            self._blown_up()
         self._tick += 1
         _measure(self._qpos, self._qadr, self._noise, self._res, self._qm, self._dqm,
                  self._dt, False)
+
+    def _blown_up(self) -> None:
+        """MuJoCo found the step unstable (accelerations not finite or huge) and reset its
+        data to the model's initial state. The arm's state is lost: make it NaN, as a
+        blown-up integration of the paper's arm is, so that every check of the state (the
+        simulator's divergence check, the trial loops) sees it."""
+        self._bad_seen = self._bad_qacc.number
+        self._qpos[:] = np.nan
+        self._qvel[:] = np.nan
+        self._phi[:] = np.nan
+        self._dphi[:] = np.nan
 
     def _integrate(self) -> None:
         """Advance the true state by one control period, substep by substep (elastic

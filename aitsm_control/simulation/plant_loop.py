@@ -16,9 +16,9 @@ with the first measurement and the effort the drive reports. At tick k the law s
 measured position ``q_meas[k]``, its command is applied over ``[k dt, (k+1) dt)``, and the
 encoder gives ``q_meas[k+1]``.
 
-The divergence check (true joint position beyond ``+-divergence_bound_rad``, a state that is
-not finite, MuJoCo's own instability warning) runs every :data:`CHECK_TICKS` ticks; a
-diverged run stops there.
+The divergence check (true joint position beyond ``+-divergence_bound_rad``, or a state or
+command that is not finite: a :class:`MujocoArm` that MuJoCo finds unstable turns NaN) runs
+every :data:`CHECK_TICKS` ticks; a diverged run stops there.
 
 This module never imports rclpy.
 """
@@ -30,7 +30,6 @@ import math
 import numbers
 import time
 
-import mujoco
 import numpy as np
 
 from aitsm_control.core import make_controller, window_mask
@@ -52,8 +51,6 @@ CHECK_TICKS = 250
 
 #: Law diagnostics recorded every tick (those the law has), as ``run_offline`` records.
 RECORDED_DIAGNOSTICS = ('theta', 'k_hat', 'rho3_hat', 's')
-
-_BAD_QACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
 
 
 @functools.lru_cache(maxsize=8)
@@ -148,7 +145,6 @@ def run_plant(kind, controller_params, plant, reference, duration_s, window_s=No
         qm, u = plant._qm, plant._u
         qpos, qadr = plant._qpos, plant._qadr
         advance = plant._advance
-        warnings_before = int(plant.data.warning[_BAD_QACC].number)
     step = law.step
 
     diverged_at = None
@@ -180,8 +176,6 @@ def run_plant(kind, controller_params, plant, reference, duration_s, window_s=No
         block = rec_q_true[k0:k1]
         bad = not np.all(np.isfinite(block)) or np.max(np.abs(block)) > bound \
             or not np.all(np.isfinite(rec_tau[k0:k1]))
-        if fast:
-            bad = bad or int(plant.data.warning[_BAD_QACC].number) > warnings_before
         if bad and diverged_at is None:
             diverged_at = k1
             if stop_early:
