@@ -27,5 +27,7 @@
     initial_positions: [0.0, -0.785398, 0.0, -2.356194, 0.0, 1.570796, 0.785398]
     # seed of the measurement-noise generator [-]
     seed: 0
+    # point payload at the centre of mass of link 7 (the hand; the URDF has no site) [kg], live
+    payload_kg: 0.0
     # rigid joints: the torque acts on the joint (no cable model) [-]
     elastic_transmission: false

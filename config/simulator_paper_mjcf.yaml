@@ -23,6 +23,9 @@
     initial_positions: [0.0872665, -0.0872665]
     # seed of the measurement-noise generator [-]
     seed: 0
+    # point payload at the tip of link 2 (the model's site 'payload') [kg], live;
+    # paper: 0.5 in scenario two
+    payload_kg: 0.0
     # the cable transmission of eqs. (1) and (3), values of config/simulator.yaml [-]
     elastic_transmission: true
     # reflected motor inertia I of eq. 1, joint coordinates [kg*m^2], assumed

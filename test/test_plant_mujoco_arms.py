@@ -381,3 +381,45 @@ def test_panda_controller_holds_with_the_law():
     _, metrics = run_plant('aitsm', params, panda, Hold(), 2.0)
     assert not metrics['diverged']
     assert np.all(metrics['maxe_true_deg'] < 1.0)
+
+
+def test_paper_mjcf_payload_is_flexible_joint_arms(tmp_path):
+    # The point payload at the model's 'payload' site, the tip of link 2: the same gravity
+    # torque and mass matrix as the 2-joint model's tip payload, set live.
+    fj, mj = paper_pair(tmp_path)
+    rng = np.random.default_rng(5)
+    for payload in (0.5, 2.0, 0.0):
+        fj.payload_kg = payload
+        mj.payload_kg = payload
+        assert mj.payload_kg == payload
+        for q in rng.uniform(-math.pi, math.pi, (5, 2)):
+            np.testing.assert_allclose(mj.gravity_torque(q), fj.gravity_torque(q),
+                                       rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(mj.mass_matrix(q), fj.mass_matrix(q), rtol=1e-12,
+                                       atol=1e-14)
+    np.testing.assert_array_equal(mj.model.body_mass[1:], [2.5, 1.2])  # back to the model
+    with pytest.raises(ValueError, match=r"parameter 'payload_kg' = -1.0 is out of range"):
+        mj.payload_kg = -1.0
+    assert mj.payload_kg == 0.0
+
+
+def test_payload_taken_up_live_sags_the_held_arm(tmp_path):
+    fj, mj = paper_pair(tmp_path, encoder_resolution_deg=0.0)
+    hold = mj.gravity_torque()
+    mj.payload_kg = 0.5
+    for _ in range(20):
+        mj.step(hold)
+    assert mj.q[0] < mj.initial_positions[0] - 1e-4  # the held torque no longer holds it
+
+
+def test_panda_payload_at_the_hand():
+    panda = make_plant(CONFIG / 'simulator_panda.yaml')
+    q = panda.initial_positions
+    base = panda.gravity_torque(q)
+    panda.payload_kg = 1.0
+    loaded = panda.gravity_torque(q)
+    # 1 kg more at link 7's centre of mass: joint 1's axis is vertical, so no torque on it
+    np.testing.assert_allclose(loaded[0], 0.0, atol=1e-9)
+    assert abs(loaded[1] - base[1]) > 1.0  # the shoulder carries it: about 1 kg x 9.81 x 0.3 m
+    panda.payload_kg = 0.0
+    np.testing.assert_allclose(panda.gravity_torque(q), base, rtol=1e-12, atol=1e-12)

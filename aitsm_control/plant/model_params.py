@@ -75,6 +75,9 @@ MODEL_ARM_PARAMS = (
           "equilibrium held by the gravity torque; default the model's qpos0.", [],
           _FROM_MODEL),
     _spec('seed', INTEGER, '-', 'Seed of the measurement-noise generator.', 0, **_NONNEG),
+    ParamSpec('payload_kg', SCALAR, 'kg', "Point payload at the model's site named payload "
+              "(else at the centre of mass of the last actuated joint's body); live: takes "
+              'effect at the next step.', default=0.0, **_NONNEG),
     _spec('elastic_transmission', BOOL, '-', 'Drive each joint through a motor inertia behind '
           'a cable (eqs. (1), (3)) instead of applying the torque to the joint.', False),
     _spec('motor_inertia', PER_JOINT, 'kg*m^2', 'Reflected motor inertia I of eq. (1), joint '
@@ -131,6 +134,8 @@ class ModelArmParams:
     disturbance_frequency_hz : float or tuple [Hz]
     initial_positions : float, tuple or None [rad]
     seed : int
+    payload_kg : float [kg]
+        Point payload (the only key that may change while the arm runs).
     elastic_transmission : bool
     motor_inertia : float, tuple or None [kg m^2]
     motor_damping : float, tuple or None [N m s/rad]
@@ -150,6 +155,7 @@ class ModelArmParams:
     disturbance_frequency_hz: Any = 0.0
     initial_positions: Any = None
     seed: int = 0
+    payload_kg: float = 0.0
     elastic_transmission: bool = False
     motor_inertia: Any = None
     motor_damping: Any = None

@@ -51,7 +51,7 @@ import mujoco
 import numpy as np
 from numba import njit
 
-from .model_params import ModelArmParams, check_timestep
+from .model_params import MODEL_ARM_PARAMS, ModelArmParams, check_timestep
 
 __all__ = ['MujocoArm', 'load_model']
 
@@ -59,6 +59,7 @@ _MOTOR = (int(mujoco.mjtGain.mjGAIN_FIXED), int(mujoco.mjtBias.mjBIAS_NONE),
           int(mujoco.mjtDyn.mjDYN_NONE))
 _ACTUATED_TYPES = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
 _BAD_QACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
+_PAYLOAD = next(spec for spec in MODEL_ARM_PARAMS if spec.name == 'payload_kg')
 
 
 # ---------------------------------------------------------------------- loading
@@ -187,6 +188,37 @@ def _actuated_joints(model: mujoco.MjModel, path: str, urdf: bool):
         joints.append(j)
         limits.append(limit if math.isfinite(limit) and limit > 0.0 else math.nan)
     return np.array(joints, dtype=np.int64), np.array(limits)
+
+
+def _payload_place(model: mujoco.MjModel, last_joint: int):
+    """(body, point in the body frame) where a payload sits: the site named ``payload``,
+    else the centre of mass of the body of the last actuated joint."""
+    site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, 'payload')
+    if site >= 0:
+        return int(model.site_bodyid[site]), model.site_pos[site].copy()
+    body = int(model.jnt_bodyid[last_joint])
+    return body, model.body_ipos[body].copy()
+
+
+def _with_point_mass(m0, c0, inertia0, quat0, mass, point):
+    """A body's inertial (mass, centre of mass, principal inertia, its frame's quaternion)
+    with a point mass added at ``point``, all in the body frame (parallel-axis theorem)."""
+    rot = np.empty(9)
+    mujoco.mju_quat2Mat(rot, quat0)
+    rot = rot.reshape(3, 3)
+    m = m0 + mass
+    c = (m0 * c0 + mass * point) / m
+
+    def shifted(mass_, r):
+        return mass_ * (np.dot(r, r) * np.eye(3) - np.outer(r, r))
+
+    tensor = rot @ np.diag(inertia0) @ rot.T + shifted(m0, c0 - c) + shifted(mass, point - c)
+    inertia, axes = np.linalg.eigh(tensor)
+    if np.linalg.det(axes) < 0.0:
+        axes[:, 0] = -axes[:, 0]
+    quat = np.empty(4)
+    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(axes).ravel())
+    return m, c, inertia, quat
 
 
 # ---------------------------------------------------------------------- kernels
@@ -333,6 +365,13 @@ class MujocoArm:
         self._std = float(params.position_noise_std)
         self._d = mujoco.MjData(model)
         self._aux = mujoco.MjData(model)
+        self._payload_body, self._payload_point = _payload_place(model, int(joints[-1]))
+        # the body's own inertial, to which the payload is added
+        b = self._payload_body
+        self._body_inertial = (float(model.body_mass[b]), model.body_ipos[b].copy(),
+                               model.body_inertia[b].copy(), model.body_iquat[b].copy())
+        self._payload = 0.0
+        self.payload_kg = params.payload_kg
         # Views into MjData's own buffers, taken once: the kernels read and write them.
         self._qpos = self._d.qpos
         self._qvel = self._d.qvel
@@ -442,6 +481,31 @@ class MujocoArm:
         return a
 
     # ------------------------------------------------------------------ API
+    @property
+    def payload_kg(self) -> float:
+        """Point payload [kg] at the model's ``payload`` site (else at the centre of mass of
+        the last actuated joint's body); settable, takes effect at the next step."""
+        return self._payload
+
+    @payload_kg.setter
+    def payload_kg(self, value) -> None:
+        mass = _PAYLOAD.parse(value)
+        m0, c0, inertia0, quat0 = self._body_inertial
+        b = self._payload_body
+        if mass == 0.0:
+            m, c, inertia, quat = m0, c0, inertia0, quat0
+        else:
+            m, c, inertia, quat = _with_point_mass(m0, c0, inertia0, quat0, mass,
+                                                   self._payload_point)
+        model = self._m
+        model.body_mass[b] = m
+        model.body_ipos[b] = c
+        model.body_inertia[b] = inertia
+        model.body_iquat[b] = quat
+        # the model's derived constants (subtree masses, ...) at its qpos0; aux is scratch
+        mujoco.mj_setConst(model, self._aux)
+        self._payload = mass
+
     def reset(self, q0=None) -> None:
         """Put the arm at rest at ``q0`` (n,) [rad] (default ``initial_positions``), held by
         its gravity torque; time, delay line and noise generator restarted."""

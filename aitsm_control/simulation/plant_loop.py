@@ -72,7 +72,7 @@ def _checked_bound(bound):
 
 
 def run_plant(kind, controller_params, plant, reference, duration_s, window_s=None,
-              divergence_bound_rad=DIVERGENCE_BOUND_RAD, stop_early=True):
+              divergence_bound_rad=DIVERGENCE_BOUND_RAD, stop_early=True, payload_kg=None):
     """Run one closed loop of a law and a plant and return its series and metrics.
 
     Parameters
@@ -95,6 +95,8 @@ def run_plant(kind, controller_params, plant, reference, duration_s, window_s=No
         The run counts as diverged when a true joint position leaves ``+-bound`` [rad].
     stop_early : bool
         Stop at the first check that finds the run diverged.
+    payload_kg : float, optional
+        Set as the plant's ``payload_kg`` before the reset [kg]; default: leave it.
 
     Returns
     -------
@@ -126,6 +128,8 @@ def run_plant(kind, controller_params, plant, reference, duration_s, window_s=No
     qd, dqd, ddqd = (np.ascontiguousarray(x) for x in reference.sample(t))
     if qd.shape != (m, n):
         raise ValueError(f'the reference has {qd.shape[-1]} joints; the plant has {n}')
+    if payload_kg is not None:
+        plant.payload_kg = payload_kg
     plant.reset()
     q_meas_0, _, effort_0 = plant.measure()
     law.reset(q_meas_0, tau0=effort_0)
@@ -242,8 +246,8 @@ def run_plant_metrics(spec, controller_params, arm_params,
     Parameters
     ----------
     spec : RunSpec
-        Law, reference and length of the run; its reference must have the plant's joint
-        count. A payload is not simulated on a model-file arm (``ValueError``).
+        Law, reference, payload and length of the run; its reference must have the
+        plant's joint count. The payload replaces the arm's ``payload_kg`` for the run.
     controller_params : mapping
         ``ros__parameters`` of the law.
     arm_params : ModelArmParams
@@ -258,13 +262,11 @@ def run_plant_metrics(spec, controller_params, arm_params,
         ``rho3_hat_final`` (per joint, (n,)); ``ticks``, ``scored_ticks``, ``finite``,
         ``diverged``, ``diverged_at_s``, ``duration_s``, ``wall_time_s``.
     """
-    if spec.payload_kg:
-        raise ValueError(f'payload_kg = {spec.payload_kg!r}: a model-file arm carries no '
-                         'simulated payload; put the payload into the model')
     rate = controller_params.get('rate_hz')
     if rate is not None and abs(float(rate) - arm_params.rate_hz) > 1e-9 * arm_params.rate_hz:
         raise ValueError(f'controller rate_hz = {rate!r} differs from the simulator rate_hz = '
                          f'{arm_params.rate_hz!r}: offline runs step both at one rate')
     _, metrics = run_plant(spec.controller, controller_params, arm_params, spec.reference(),
-                           spec.duration_s, spec.window_s, divergence_bound_rad)
+                           spec.duration_s, spec.window_s, divergence_bound_rad,
+                           payload_kg=spec.payload_kg)
     return metrics

@@ -21,6 +21,7 @@
       <body name="link2" pos="0.35 0 0">
         <joint name="joint2" type="hinge" axis="0 0 1" damping="0.05" frictionloss="0.15" solreffriction="0.01 1"/>
         <inertial pos="0.15 0 0" mass="1.2" diaginertia="0.00001 0.009 0.009"/>
+        <site name="payload" pos="0.30 0 0"/>
       </body>
     </body>
   </worldbody>
