@@ -445,3 +445,33 @@ def test_an_unstable_step_makes_the_state_nan(tmp_path, monkeypatch):
     np.testing.assert_array_equal(arm.q, [0.5])
     arm.step(arm.gravity_torque([0.5]))
     assert np.all(np.isfinite(arm.q))
+
+
+def test_urdf_joint_without_effort_limit_needs_effort_limit(tmp_path):
+    urdf = tmp_path / 'free.urdf'
+    urdf.write_text(
+        '<robot name="p"><link name="base"/><link name="l1">'
+        '<inertial><origin xyz="0.5 0 0"/><mass value="1"/>'
+        '<inertia ixx="2e-4" iyy="2e-4" izz="2e-4" ixy="0" ixz="0" iyz="0"/></inertial></link>'
+        '<joint name="spin" type="continuous"><parent link="base"/><child link="l1"/>'
+        '<axis xyz="0 -1 0"/></joint>'
+        '<mujoco><option timestep="0.001"/></mujoco></robot>')
+    with pytest.raises(ValueError, match=r'free.urdf: joint\(s\) spin have no effort limit'):
+        MujocoArm(ModelArmParams(model_file=str(urdf)))
+    arm = MujocoArm(ModelArmParams(model_file=str(urdf), effort_limit=[9.0]))
+    np.testing.assert_array_equal(arm.effort_limit, [9.0])
+
+
+def test_mjcf_joints_come_in_the_order_of_their_motors(tmp_path):
+    path = tmp_path / 'reversed.xml'
+    text = PLANAR3.read_text()
+    motors = text[text.index('<actuator>') + len('<actuator>'):text.index('</actuator>')]
+    lines = [line for line in motors.splitlines() if line.strip()]
+    path.write_text(text.replace(motors, '\n' + '\n'.join(reversed(lines)) + '\n'))
+    arm = MujocoArm(ModelArmParams(model_file=str(path), initial_positions=[0.1, -0.3, 0.2]))
+    assert arm.joint_names == ('joint3', 'joint2', 'joint1')
+    np.testing.assert_array_equal(arm.effort_limit, [10.0, 20.0, 30.0])
+    forward = MujocoArm(ModelArmParams(model_file=str(PLANAR3),
+                                       initial_positions=[0.2, -0.3, 0.1]))
+    np.testing.assert_allclose(arm.gravity_torque(), forward.gravity_torque()[::-1],
+                               rtol=1e-12)
