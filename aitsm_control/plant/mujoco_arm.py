@@ -34,8 +34,15 @@ file"):
   step MuJoCo's Euler integrator takes: the cable torque is evaluated at the state at the
   start of the substep, the rates are advanced with it and the angles with the new rates.
   The whole system so takes one symplectic Euler step, whose energy error stays bounded
-  (of order ``h omega`` relative, no drift) instead of growing. At a reset the cable is
-  preloaded, ``phi = q0 + g(q0) / k_p``.
+  (of order ``h omega`` relative, no drift) instead of growing. (With another integrator in
+  the model, the links take its step under the cable torque of the substep's start: the
+  coupling stays first order.) At a reset the cable is preloaded,
+  ``phi = q0 + g(q0) / k_p``.
+- **Payload** (``payload_kg``, live): a point mass added to the inertial of the body that
+  holds the model's site named ``payload`` at that site, else to the body of the last
+  actuated joint at its centre of mass.
+- **Blow-up.** When MuJoCo finds a step unstable it resets its data; the plant makes its
+  state NaN instead, which every check of the state sees.
 
 MuJoCo is imported here and only here; this module never imports rclpy.
 """
