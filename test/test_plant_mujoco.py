@@ -475,3 +475,27 @@ def test_mjcf_joints_come_in_the_order_of_their_motors(tmp_path):
                                        initial_positions=[0.2, -0.3, 0.1]))
     np.testing.assert_allclose(arm.gravity_torque(), forward.gravity_torque()[::-1],
                                rtol=1e-12)
+
+
+def test_start_outside_the_joint_range_is_refused(tmp_path):
+    path = tmp_path / 'limited.xml'
+    path.write_text(PENDULUM.read_text().replace(
+        '<joint name="joint1" type="hinge" axis="0 0 1"/>',
+        '<joint name="joint1" type="hinge" axis="0 0 1" range="-1 1"/>').replace(
+        '<option ', '<compiler angle="radian"/><option '))
+    with pytest.raises(ValueError, match=r"'initial_positions' = \[1.5\] puts joint 'joint1' "
+                                         r'at 1.5 rad, outside its range \[-1.0, 1.0\]'):
+        MujocoArm(ModelArmParams(model_file=str(path), initial_positions=1.5))
+    arm = MujocoArm(ModelArmParams(model_file=str(path), initial_positions=0.5))
+    with pytest.raises(ValueError, match=r'q0 = \[-2.0\] puts joint'):
+        arm.reset([-2.0])
+    arm.reset([1.0])  # on the limit is inside
+    np.testing.assert_array_equal(arm.q, [1.0])
+
+
+def test_panda_without_initial_positions_names_the_fix(tmp_path):
+    # A URDF's qpos0 is 0 on every joint, outside the Panda's joint 4 range.
+    urdf = Path(__file__).resolve().parents[1] / 'config' / 'models' / 'panda' / 'panda.urdf'
+    with pytest.raises(ValueError, match=r"the model's qpos0 \(set 'initial_positions'\).*"
+                                         r"'panda_joint4'"):
+        MujocoArm(ModelArmParams(model_file=str(urdf), timestep=0.001))

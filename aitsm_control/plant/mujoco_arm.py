@@ -355,8 +355,15 @@ class MujocoArm:
         jp[_P_AMP] = params.per_joint('disturbance_amplitude', n)
         jp[_P_OMEGA] = 2.0 * math.pi * params.per_joint('disturbance_frequency_hz', n)
         sinusoid = bool(np.any(jp[_P_AMP] != 0.0))
+        # joint ranges of the actuated joints (-inf, inf where the model has none)
+        limited = model.jnt_limited[joints].astype(bool)
+        self._range = np.where(limited[:, None], model.jnt_range[joints],
+                               np.array([-np.inf, np.inf]))
         self._q_init = params.per_joint('initial_positions', n,
                                         default=model.qpos0[self._qadr])
+        self._check_range(self._q_init, "'initial_positions'" if
+                          params.initial_positions is not None else
+                          "the model's qpos0 (set 'initial_positions')")
         self._elastic = bool(params.elastic_transmission)
         if self._elastic:
             jp[_P_INERTIA] = params.per_joint('motor_inertia', n)
@@ -479,6 +486,18 @@ class MujocoArm:
         return self._dphi.copy() if self._elastic else self.dq
 
     # ------------------------------------------------------------------ helpers
+    def _check_range(self, q: np.ndarray, what: str) -> None:
+        """ValueError if a start position lies outside its joint's range (the joint limit
+        would push the arm off the held equilibrium at once)."""
+        lo, hi = self._range[:, 0], self._range[:, 1]
+        outside = np.flatnonzero((q < lo) | (q > hi))
+        if outside.size:
+            j = int(outside[0])
+            raise ValueError(
+                f'{self._params.model_file}: {what} = {np.asarray(q).tolist()!r} puts joint '
+                f'{self._names[j]!r} at {float(q[j])!r} rad, outside its range '
+                f'[{float(lo[j])!r}, {float(hi[j])!r}]')
+
     def _vector(self, name: str, v) -> np.ndarray:
         a = np.asarray(v, dtype=np.float64)
         if a.shape != (self._n,):
@@ -516,7 +535,11 @@ class MujocoArm:
     def reset(self, q0=None) -> None:
         """Put the arm at rest at ``q0`` (n,) [rad] (default ``initial_positions``), held by
         its gravity torque; time, delay line and noise generator restarted."""
-        q0 = self._q_init if q0 is None else self._vector('q0', q0)
+        if q0 is None:
+            q0 = self._q_init
+        else:
+            q0 = self._vector('q0', q0)
+            self._check_range(q0, 'q0')
         mujoco.mj_resetData(self._m, self._d)  # warnings too
         self._bad_seen = 0
         self._qpos[self._qadr] = q0
