@@ -429,3 +429,73 @@ def test_mass_matrix_of_the_pendulum_and_the_planar_arm():
     np.testing.assert_allclose(m[2, 2], 1.0 * 0.10 ** 2 + 0.0033333 + 0.01, rtol=1e-12)
     np.testing.assert_allclose(m, m.T, rtol=0, atol=1e-15)
     assert np.all(np.linalg.eigvalsh(m) > 0.0)
+
+
+def test_an_unstable_step_makes_the_state_nan(tmp_path, monkeypatch):
+    # A cable far too stiff for the step (h sqrt(k_p / I) = 100): MuJoCo finds the
+    # accelerations huge and resets its data; the arm reports NaN instead of a restart.
+    monkeypatch.chdir(tmp_path)  # MuJoCo writes its warning to MUJOCO_LOG.TXT here
+    arm = pendulum(elastic_transmission=True, motor_inertia=1e-3, motor_damping=0.0,
+                   cable_stiffness=1e7, cable_damping=0.0)
+    arm.reset([0.5])
+    for _ in range(50):
+        arm.step([0.0])
+    assert np.all(np.isnan(arm.q)) and np.all(np.isnan(arm.measure()[0]))
+    arm.reset([0.5])  # a reset starts it afresh
+    np.testing.assert_array_equal(arm.q, [0.5])
+    arm.step(arm.gravity_torque([0.5]))
+    assert np.all(np.isfinite(arm.q))
+
+
+def test_urdf_joint_without_effort_limit_needs_effort_limit(tmp_path):
+    urdf = tmp_path / 'free.urdf'
+    urdf.write_text(
+        '<robot name="p"><link name="base"/><link name="l1">'
+        '<inertial><origin xyz="0.5 0 0"/><mass value="1"/>'
+        '<inertia ixx="2e-4" iyy="2e-4" izz="2e-4" ixy="0" ixz="0" iyz="0"/></inertial></link>'
+        '<joint name="spin" type="continuous"><parent link="base"/><child link="l1"/>'
+        '<axis xyz="0 -1 0"/></joint>'
+        '<mujoco><option timestep="0.001"/></mujoco></robot>')
+    with pytest.raises(ValueError, match=r'free.urdf: joint\(s\) spin have no effort limit'):
+        MujocoArm(ModelArmParams(model_file=str(urdf)))
+    arm = MujocoArm(ModelArmParams(model_file=str(urdf), effort_limit=[9.0]))
+    np.testing.assert_array_equal(arm.effort_limit, [9.0])
+
+
+def test_mjcf_joints_come_in_the_order_of_their_motors(tmp_path):
+    path = tmp_path / 'reversed.xml'
+    text = PLANAR3.read_text()
+    motors = text[text.index('<actuator>') + len('<actuator>'):text.index('</actuator>')]
+    lines = [line for line in motors.splitlines() if line.strip()]
+    path.write_text(text.replace(motors, '\n' + '\n'.join(reversed(lines)) + '\n'))
+    arm = MujocoArm(ModelArmParams(model_file=str(path), initial_positions=[0.1, -0.3, 0.2]))
+    assert arm.joint_names == ('joint3', 'joint2', 'joint1')
+    np.testing.assert_array_equal(arm.effort_limit, [10.0, 20.0, 30.0])
+    forward = MujocoArm(ModelArmParams(model_file=str(PLANAR3),
+                                       initial_positions=[0.2, -0.3, 0.1]))
+    np.testing.assert_allclose(arm.gravity_torque(), forward.gravity_torque()[::-1],
+                               rtol=1e-12)
+
+
+def test_start_outside_the_joint_range_is_refused(tmp_path):
+    path = tmp_path / 'limited.xml'
+    path.write_text(PENDULUM.read_text().replace(
+        '<joint name="joint1" type="hinge" axis="0 0 1"/>',
+        '<joint name="joint1" type="hinge" axis="0 0 1" range="-1 1"/>').replace(
+        '<option ', '<compiler angle="radian"/><option '))
+    with pytest.raises(ValueError, match=r"'initial_positions' = \[1.5\] puts joint 'joint1' "
+                                         r'at 1.5 rad, outside its range \[-1.0, 1.0\]'):
+        MujocoArm(ModelArmParams(model_file=str(path), initial_positions=1.5))
+    arm = MujocoArm(ModelArmParams(model_file=str(path), initial_positions=0.5))
+    with pytest.raises(ValueError, match=r'q0 = \[-2.0\] puts joint'):
+        arm.reset([-2.0])
+    arm.reset([1.0])  # on the limit is inside
+    np.testing.assert_array_equal(arm.q, [1.0])
+
+
+def test_panda_without_initial_positions_names_the_fix(tmp_path):
+    # A URDF's qpos0 is 0 on every joint, outside the Panda's joint 4 range.
+    urdf = Path(__file__).resolve().parents[1] / 'config' / 'models' / 'panda' / 'panda.urdf'
+    with pytest.raises(ValueError, match=r"the model's qpos0 \(set 'initial_positions'\).*"
+                                         r"'panda_joint4'"):
+        MujocoArm(ModelArmParams(model_file=str(urdf), timestep=0.001))

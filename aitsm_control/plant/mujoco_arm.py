@@ -34,8 +34,15 @@ file"):
   step MuJoCo's Euler integrator takes: the cable torque is evaluated at the state at the
   start of the substep, the rates are advanced with it and the angles with the new rates.
   The whole system so takes one symplectic Euler step, whose energy error stays bounded
-  (of order ``h omega`` relative, no drift) instead of growing. At a reset the cable is
-  preloaded, ``phi = q0 + g(q0) / k_p``.
+  (of order ``h omega`` relative, no drift) instead of growing. (With another integrator in
+  the model, the links take its step under the cable torque of the substep's start: the
+  coupling stays first order.) At a reset the cable is preloaded,
+  ``phi = q0 + g(q0) / k_p``.
+- **Payload** (``payload_kg``, live): a point mass added to the inertial of the body that
+  holds the model's site named ``payload`` at that site, else to the body of the last
+  actuated joint at its centre of mass.
+- **Blow-up.** When MuJoCo finds a step unstable it resets its data; the plant makes its
+  state NaN instead, which every check of the state sees.
 
 MuJoCo is imported here and only here; this module never imports rclpy.
 """
@@ -51,13 +58,15 @@ import mujoco
 import numpy as np
 from numba import njit
 
-from .model_params import ModelArmParams, check_timestep
+from .model_params import MODEL_ARM_PARAMS, ModelArmParams, check_timestep
 
 __all__ = ['MujocoArm', 'load_model']
 
 _MOTOR = (int(mujoco.mjtGain.mjGAIN_FIXED), int(mujoco.mjtBias.mjBIAS_NONE),
           int(mujoco.mjtDyn.mjDYN_NONE))
 _ACTUATED_TYPES = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
+_BAD_QACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
+_PAYLOAD = next(spec for spec in MODEL_ARM_PARAMS if spec.name == 'payload_kg')
 
 
 # ---------------------------------------------------------------------- loading
@@ -188,6 +197,37 @@ def _actuated_joints(model: mujoco.MjModel, path: str, urdf: bool):
     return np.array(joints, dtype=np.int64), np.array(limits)
 
 
+def _payload_place(model: mujoco.MjModel, last_joint: int):
+    """(body, point in the body frame) where a payload sits: the site named ``payload``,
+    else the centre of mass of the body of the last actuated joint."""
+    site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, 'payload')
+    if site >= 0:
+        return int(model.site_bodyid[site]), model.site_pos[site].copy()
+    body = int(model.jnt_bodyid[last_joint])
+    return body, model.body_ipos[body].copy()
+
+
+def _with_point_mass(m0, c0, inertia0, quat0, mass, point):
+    """A body's inertial (mass, centre of mass, principal inertia, its frame's quaternion)
+    with a point mass added at ``point``, all in the body frame (parallel-axis theorem)."""
+    rot = np.empty(9)
+    mujoco.mju_quat2Mat(rot, quat0)
+    rot = rot.reshape(3, 3)
+    m = m0 + mass
+    c = (m0 * c0 + mass * point) / m
+
+    def shifted(mass_, r):
+        return mass_ * (np.dot(r, r) * np.eye(3) - np.outer(r, r))
+
+    tensor = rot @ np.diag(inertia0) @ rot.T + shifted(m0, c0 - c) + shifted(mass, point - c)
+    inertia, axes = np.linalg.eigh(tensor)
+    if np.linalg.det(axes) < 0.0:
+        axes[:, 0] = -axes[:, 0]
+    quat = np.empty(4)
+    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(axes).ravel())
+    return m, c, inertia, quat
+
+
 # ---------------------------------------------------------------------- kernels
 # Rows of the packed per-joint arrays the kernels take (fewer arrays: a cheaper call).
 _ADR_QPOS, _ADR_DOF = 0, 1
@@ -315,8 +355,15 @@ class MujocoArm:
         jp[_P_AMP] = params.per_joint('disturbance_amplitude', n)
         jp[_P_OMEGA] = 2.0 * math.pi * params.per_joint('disturbance_frequency_hz', n)
         sinusoid = bool(np.any(jp[_P_AMP] != 0.0))
+        # joint ranges of the actuated joints (-inf, inf where the model has none)
+        limited = model.jnt_limited[joints].astype(bool)
+        self._range = np.where(limited[:, None], model.jnt_range[joints],
+                               np.array([-np.inf, np.inf]))
         self._q_init = params.per_joint('initial_positions', n,
                                         default=model.qpos0[self._qadr])
+        self._check_range(self._q_init, "'initial_positions'" if
+                          params.initial_positions is not None else
+                          "the model's qpos0 (set 'initial_positions')")
         self._elastic = bool(params.elastic_transmission)
         if self._elastic:
             jp[_P_INERTIA] = params.per_joint('motor_inertia', n)
@@ -332,10 +379,20 @@ class MujocoArm:
         self._std = float(params.position_noise_std)
         self._d = mujoco.MjData(model)
         self._aux = mujoco.MjData(model)
+        self._payload_body, self._payload_point = _payload_place(model, int(joints[-1]))
+        # the body's own inertial, to which the payload is added
+        b = self._payload_body
+        self._body_inertial = (float(model.body_mass[b]), model.body_ipos[b].copy(),
+                               model.body_inertia[b].copy(), model.body_iquat[b].copy())
+        self._payload = 0.0
+        self.payload_kg = params.payload_kg
         # Views into MjData's own buffers, taken once: the kernels read and write them.
         self._qpos = self._d.qpos
         self._qvel = self._d.qvel
         self._qfrc = self._d.qfrc_applied
+        # MuJoCo's count of unstable steps (after which it resets the data itself)
+        self._bad_qacc = self._d.warning[_BAD_QACC]
+        self._bad_seen = 0
         # motor angle and rate, cable torque of the substep, applied torque
         self._js = np.zeros((4, n))
         self._phi, self._dphi, self._u = self._js[_S_PHI], self._js[_S_DPHI], self._js[_S_U]
@@ -429,6 +486,18 @@ class MujocoArm:
         return self._dphi.copy() if self._elastic else self.dq
 
     # ------------------------------------------------------------------ helpers
+    def _check_range(self, q: np.ndarray, what: str) -> None:
+        """ValueError if a start position lies outside its joint's range (the joint limit
+        would push the arm off the held equilibrium at once)."""
+        lo, hi = self._range[:, 0], self._range[:, 1]
+        outside = np.flatnonzero((q < lo) | (q > hi))
+        if outside.size:
+            j = int(outside[0])
+            raise ValueError(
+                f'{self._params.model_file}: {what} = {np.asarray(q).tolist()!r} puts joint '
+                f'{self._names[j]!r} at {float(q[j])!r} rad, outside its range '
+                f'[{float(lo[j])!r}, {float(hi[j])!r}]')
+
     def _vector(self, name: str, v) -> np.ndarray:
         a = np.asarray(v, dtype=np.float64)
         if a.shape != (self._n,):
@@ -438,11 +507,41 @@ class MujocoArm:
         return a
 
     # ------------------------------------------------------------------ API
+    @property
+    def payload_kg(self) -> float:
+        """Point payload [kg] at the model's ``payload`` site (else at the centre of mass of
+        the last actuated joint's body); settable, takes effect at the next step."""
+        return self._payload
+
+    @payload_kg.setter
+    def payload_kg(self, value) -> None:
+        mass = _PAYLOAD.parse(value)
+        m0, c0, inertia0, quat0 = self._body_inertial
+        b = self._payload_body
+        if mass == 0.0:
+            m, c, inertia, quat = m0, c0, inertia0, quat0
+        else:
+            m, c, inertia, quat = _with_point_mass(m0, c0, inertia0, quat0, mass,
+                                                   self._payload_point)
+        model = self._m
+        model.body_mass[b] = m
+        model.body_ipos[b] = c
+        model.body_inertia[b] = inertia
+        model.body_iquat[b] = quat
+        # the model's derived constants (subtree masses, ...) at its qpos0; aux is scratch
+        mujoco.mj_setConst(model, self._aux)
+        self._payload = mass
+
     def reset(self, q0=None) -> None:
         """Put the arm at rest at ``q0`` (n,) [rad] (default ``initial_positions``), held by
         its gravity torque; time, delay line and noise generator restarted."""
-        q0 = self._q_init if q0 is None else self._vector('q0', q0)
-        mujoco.mj_resetData(self._m, self._d)
+        if q0 is None:
+            q0 = self._q_init
+        else:
+            q0 = self._vector('q0', q0)
+            self._check_range(q0, 'q0')
+        mujoco.mj_resetData(self._m, self._d)  # warnings too
+        self._bad_seen = 0
         self._qpos[self._qadr] = q0
         self._qfrc[:] = 0.0
         hold_exact = self.gravity_torque(q0)
@@ -488,9 +587,22 @@ class MujocoArm:
             mujoco.mj_step(self._m, self._d, self._nsub)
         else:
             self._integrate()
+        if self._bad_qacc.number != self._bad_seen:
+            self._blown_up()
         self._tick += 1
         _measure(self._qpos, self._qadr, self._noise, self._res, self._qm, self._dqm,
                  self._dt, False)
+
+    def _blown_up(self) -> None:
+        """MuJoCo found the step unstable (accelerations not finite or huge) and reset its
+        data to the model's initial state. The arm's state is lost: make it NaN, as a
+        blown-up integration of the paper's arm is, so that every check of the state (the
+        simulator's divergence check, the trial loops) sees it."""
+        self._bad_seen = self._bad_qacc.number
+        self._qpos[:] = np.nan
+        self._qvel[:] = np.nan
+        self._phi[:] = np.nan
+        self._dphi[:] = np.nan
 
     def _integrate(self) -> None:
         """Advance the true state by one control period, substep by substep (elastic

@@ -16,9 +16,9 @@ with the first measurement and the effort the drive reports. At tick k the law s
 measured position ``q_meas[k]``, its command is applied over ``[k dt, (k+1) dt)``, and the
 encoder gives ``q_meas[k+1]``.
 
-The divergence check (true joint position beyond ``+-divergence_bound_rad``, a state that is
-not finite, MuJoCo's own instability warning) runs every :data:`CHECK_TICKS` ticks; a
-diverged run stops there.
+The divergence check (true joint position beyond ``+-divergence_bound_rad``, or a state or
+command that is not finite: a :class:`MujocoArm` that MuJoCo finds unstable turns NaN) runs
+every :data:`CHECK_TICKS` ticks; a diverged run stops there.
 
 This module never imports rclpy.
 """
@@ -30,7 +30,6 @@ import math
 import numbers
 import time
 
-import mujoco
 import numpy as np
 
 from aitsm_control.core import make_controller, window_mask
@@ -53,8 +52,6 @@ CHECK_TICKS = 250
 #: Law diagnostics recorded every tick (those the law has), as ``run_offline`` records.
 RECORDED_DIAGNOSTICS = ('theta', 'k_hat', 'rho3_hat', 's')
 
-_BAD_QACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
-
 
 @functools.lru_cache(maxsize=8)
 def mujoco_arm(params: ModelArmParams) -> MujocoArm:
@@ -75,7 +72,7 @@ def _checked_bound(bound):
 
 
 def run_plant(kind, controller_params, plant, reference, duration_s, window_s=None,
-              divergence_bound_rad=DIVERGENCE_BOUND_RAD, stop_early=True):
+              divergence_bound_rad=DIVERGENCE_BOUND_RAD, stop_early=True, payload_kg=None):
     """Run one closed loop of a law and a plant and return its series and metrics.
 
     Parameters
@@ -98,6 +95,8 @@ def run_plant(kind, controller_params, plant, reference, duration_s, window_s=No
         The run counts as diverged when a true joint position leaves ``+-bound`` [rad].
     stop_early : bool
         Stop at the first check that finds the run diverged.
+    payload_kg : float, optional
+        Set as the plant's ``payload_kg`` before the reset [kg]; default: leave it.
 
     Returns
     -------
@@ -129,6 +128,8 @@ def run_plant(kind, controller_params, plant, reference, duration_s, window_s=No
     qd, dqd, ddqd = (np.ascontiguousarray(x) for x in reference.sample(t))
     if qd.shape != (m, n):
         raise ValueError(f'the reference has {qd.shape[-1]} joints; the plant has {n}')
+    if payload_kg is not None:
+        plant.payload_kg = payload_kg
     plant.reset()
     q_meas_0, _, effort_0 = plant.measure()
     law.reset(q_meas_0, tau0=effort_0)
@@ -148,7 +149,6 @@ def run_plant(kind, controller_params, plant, reference, duration_s, window_s=No
         qm, u = plant._qm, plant._u
         qpos, qadr = plant._qpos, plant._qadr
         advance = plant._advance
-        warnings_before = int(plant.data.warning[_BAD_QACC].number)
     step = law.step
 
     diverged_at = None
@@ -180,8 +180,6 @@ def run_plant(kind, controller_params, plant, reference, duration_s, window_s=No
         block = rec_q_true[k0:k1]
         bad = not np.all(np.isfinite(block)) or np.max(np.abs(block)) > bound \
             or not np.all(np.isfinite(rec_tau[k0:k1]))
-        if fast:
-            bad = bad or int(plant.data.warning[_BAD_QACC].number) > warnings_before
         if bad and diverged_at is None:
             diverged_at = k1
             if stop_early:
@@ -248,8 +246,8 @@ def run_plant_metrics(spec, controller_params, arm_params,
     Parameters
     ----------
     spec : RunSpec
-        Law, reference and length of the run; its reference must have the plant's joint
-        count. A payload is not simulated on a model-file arm (``ValueError``).
+        Law, reference, payload and length of the run; its reference must have the
+        plant's joint count. The payload replaces the arm's ``payload_kg`` for the run.
     controller_params : mapping
         ``ros__parameters`` of the law.
     arm_params : ModelArmParams
@@ -264,13 +262,11 @@ def run_plant_metrics(spec, controller_params, arm_params,
         ``rho3_hat_final`` (per joint, (n,)); ``ticks``, ``scored_ticks``, ``finite``,
         ``diverged``, ``diverged_at_s``, ``duration_s``, ``wall_time_s``.
     """
-    if spec.payload_kg:
-        raise ValueError(f'payload_kg = {spec.payload_kg!r}: a model-file arm carries no '
-                         'simulated payload; put the payload into the model')
     rate = controller_params.get('rate_hz')
     if rate is not None and abs(float(rate) - arm_params.rate_hz) > 1e-9 * arm_params.rate_hz:
         raise ValueError(f'controller rate_hz = {rate!r} differs from the simulator rate_hz = '
                          f'{arm_params.rate_hz!r}: offline runs step both at one rate')
     _, metrics = run_plant(spec.controller, controller_params, arm_params, spec.reference(),
-                           spec.duration_s, spec.window_s, divergence_bound_rad)
+                           spec.duration_s, spec.window_s, divergence_bound_rad,
+                           payload_kg=spec.payload_kg)
     return metrics
