@@ -279,15 +279,21 @@ def test_realtime_run_of_scenario_one_reports_its_timing(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_a_model_file_arm_in_lockstep_equals_offline_to_the_last_bit(tmp_path):
-    # The 3-joint MuJoCo arm of test/models: through the simulator node (no payload_kg
-    # given, joints from the model) and offline through the plant interface.
+    # The 3-joint MuJoCo arm of test/models with scenario two's payload: through the
+    # simulator node (joints from the model, payload_kg given) and offline through the
+    # plant interface.
     from aitsm_control.trials.sim_arm import load_arm_params, runs_for_arm
 
     models = find_config_file('aitsm.yaml').parents[1] / 'test' / 'models'
     simulator = models / 'simulator_planar3.yaml'
-    controller = models / 'aitsm_planar3.yaml'
+    # The controller node limits the command's rate of change (effort_rate_limit, 10 N m per
+    # tick by default), which the offline loop does not: with the payload this arm's command
+    # steps by more than that once. Off, both loops are the same arithmetic.
+    controller = tmp_path / 'aitsm_planar3.yaml'
+    controller.write_text((models / 'aitsm_planar3.yaml').read_text()
+                          + '    effort_rate_limit: 0.0\n')
     arm = load_arm_params(simulator)
-    (spec,) = runs_for_arm([RunSpec('aitsm', 'one', 1.5)], arm)
+    (spec,) = runs_for_arm([RunSpec('aitsm', 'two', 1.5, payload_kg=0.5)], arm)
     assert len(spec.amplitude_deg) == 3
     np.testing.assert_allclose(spec.offset_deg, np.degrees([0.2, -0.3, 0.1]), rtol=1e-15)
     (run,) = run_matrix_nodes([spec], 'lockstep', simulator, {'aitsm': controller}, tmp_path,
@@ -295,6 +301,7 @@ def test_a_model_file_arm_in_lockstep_equals_offline_to_the_last_bit(tmp_path):
     offline = run_offline(spec, load_controller_params(controller, 'aitsm'), arm)
     assert run.meta['lockstep']['missed_commands'] == 0
     assert run.meta['lockstep']['steps'] == 3000
+    assert run.meta['payload_kg'] == 0.5
     assert run.series['q'].shape == (3000, 3)
     for key in SERIES:
         assert np.array_equal(run.series[key], offline.series[key]), key

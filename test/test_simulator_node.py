@@ -547,14 +547,15 @@ def test_a_model_file_arm_publishes_the_models_joints_held_by_their_gravity_torq
         np.testing.assert_allclose(last.position, q, rtol=0, atol=1e-12)
         np.testing.assert_allclose(last.effort, effort, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(effort, plant.gravity_torque(), rtol=1e-12, atol=1e-12)
-        # The effort limit is the model's; a payload is not a parameter of this arm.
+        # The effort limit is the model's; the payload is live, as for the paper's arm.
         got = probe.call(GetParameters, '/simulator/get_parameters',
                          GetParameters.Request(names=['effort_limit', 'initial_positions']))
         assert list(got.values[0].double_array_value) == [30.0, 20.0, 10.0]
         assert list(got.values[1].double_array_value) == [0.2, -0.3, 0.1]
         listed = probe.call(ListParameters, '/simulator/list_parameters',
                             ListParameters.Request()).result.names
-        assert 'model_file' in listed and 'payload_kg' not in listed, listed
+        assert 'model_file' in listed and 'payload_kg' in listed, listed
+        assert 'link_masses' not in listed   # the paper arm's
         assert sim.stop() == 0, sim.output()
     assert "simulating model 'planar3.xml', joints ['joint1', 'joint2', 'joint3']" \
         in sim.output()

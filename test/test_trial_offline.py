@@ -472,12 +472,8 @@ def test_a_model_file_arm_runs_offline_and_reports_its_joints(tmp_path):
         assert (out / name).stat().st_size > 10000
 
 
-def test_a_model_file_arm_refuses_a_payload_and_a_wrong_joint_count(tmp_path, capsys):
+def test_a_model_file_arm_refuses_a_params_file_of_another_joint_count(tmp_path, capsys):
     sim = str(MODELS / 'simulator_planar3.yaml')
-    with pytest.raises(SystemExit) as exc:
-        main(['--out', str(tmp_path / 'a'), '--sim-params', sim, '--scenario', 'two'])
-    assert exc.value.code == 2
-    assert 'carries no payload' in capsys.readouterr().err
     # The shipped 2-joint params file on the 3-joint arm: a run error naming both.
     assert main(['--out', str(tmp_path / 'b'), '--sim-params', sim, '--controller', 'aitsm',
                  '--period', '2', '--jobs', '1', '--no-plots']) == 1

@@ -310,10 +310,9 @@ def test_a_study_on_a_model_file_arm_tunes_and_reports_its_joints(tmp_path):
 
 @pytest.mark.parametrize('args, phrase', [
     (['--robust', '0.1'], '--robust perturbs the paper arm'),
-    (['--scenario', 'two'], 'carries no payload'),
+    (['--aitsm-params', str(CONFIG / 'aitsm.yaml')], 'but the arm of'),
 ])
-def test_a_model_file_arm_refuses_what_only_the_paper_arm_has(tmp_path, capsys, args,
-                                                              phrase):
+def test_a_model_file_arm_refuses_what_does_not_fit_it(tmp_path, capsys, args, phrase):
     assert main(['--law', 'aitsm', '--trials', '2', '--out', str(tmp_path / 'out'),
                  *PLANAR3, *args]) == 2
     assert phrase in capsys.readouterr().err

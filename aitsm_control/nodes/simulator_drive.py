@@ -253,6 +253,15 @@ def divergence_text(plant):
     plant : aitsm_control.plant.Plant
     """
     positions, rates, names = [], [], []
+    # Every tick: the sane case in a few array operations (a NaN fails every comparison).
+    sane = True
+    for pos, rate in (('q', 'dq'), ('phi', 'dphi')):
+        if hasattr(plant, pos) and hasattr(plant, rate):
+            sane = sane and bool(np.abs(getattr(plant, pos)).max() <= safety.DIVERGED_POSITION
+                                 and np.abs(getattr(plant, rate)).max()
+                                 <= safety.DIVERGED_VELOCITY)
+    if sane and hasattr(plant, 'q'):
+        return None
     for pos, rate, what in (('q', 'dq', 'link'), ('phi', 'dphi', 'motor')):
         if hasattr(plant, pos) and hasattr(plant, rate):
             positions.append(np.ravel(getattr(plant, pos)))

@@ -72,8 +72,8 @@ def make_run_plant(arm_params, payload_kg=0.0, dt=None):
     ----------
     arm_params : ArmParams or ModelArmParams
     payload_kg : float [kg]
-        Tip payload of the paper's arm (replaces ``arm_params.payload_kg``); a model-file
-        arm carries none, so it must be 0 there.
+        Tip payload for the run (replaces ``arm_params.payload_kg``): the paper's arm's point
+        mass at the tip of link 2, a model file's at its ``payload`` site.
     dt : float [s], optional
         Control period; default ``arm_params.control_dt``.
 
@@ -84,58 +84,41 @@ def make_run_plant(arm_params, payload_kg=0.0, dt=None):
     Raises
     ------
     ValueError
-        A payload for a model-file arm, or a model that does not load or fit the parameters.
+        A model that does not load or fit the parameters, or a bad payload.
     """
     dt = arm_params.control_dt if dt is None else dt
     if isinstance(arm_params, ArmParams):
         plant = FlexibleJointArm(arm_params.replace(payload_kg=payload_kg), dt=dt)
     else:
-        if payload_kg:
-            raise ValueError(f'payload {payload_kg:g} kg: the arm of {arm_params.model_file} '
-                             'carries no payload (only the paper arm has payload_kg); put it '
-                             'in the model')
         from aitsm_control.plant.mujoco_arm import MujocoArm
 
         plant = MujocoArm(arm_params, dt=dt)
+        plant.payload_kg = payload_kg
     plant.reset()
     return plant
 
 
-def runs_for_arm(specs, arm_params, payload_named=False):
-    """The runs ``specs`` as the arm of ``arm_params`` can run them.
+def runs_for_arm(specs, arm_params):
+    """The runs ``specs`` as the arm of ``arm_params`` runs them.
 
-    The paper's arm runs them as they are. A model-file arm carries no payload, so runs with
-    one are left out (an error if they were asked for by name, ``payload_named``), and every
-    run gets one amplitude per joint and the sinusoid's offset at the arm's
-    ``initial_positions``, so that the reference starts where the arm is held.
+    The paper's arm runs them as they are. On a model-file arm every run gets one amplitude
+    per joint and the sinusoid's offset at the arm's ``initial_positions``, so that the
+    reference starts where the arm is held (0 may be outside a real arm's joint range).
 
     Parameters
     ----------
     specs : sequence of RunSpec
     arm_params : ArmParams or ModelArmParams
-    payload_named : bool
-        Scenario two (the payload) was asked for explicitly.
 
     Returns
     -------
     tuple of RunSpec
-
-    Raises
-    ------
-    ValueError
-        A payload asked for on a model-file arm, or no run left.
     """
     import numpy as np
 
     specs = tuple(specs)
     if isinstance(arm_params, ArmParams):
         return specs
-    if payload_named and any(s.payload_kg for s in specs):
-        raise ValueError(f'scenario two: the arm of {arm_params.model_file} carries no '
-                         'payload (only the paper arm has payload_kg)')
-    specs = tuple(s for s in specs if not s.payload_kg)
-    if not specs:
-        raise ValueError('no run left: a model-file arm runs scenario one only')
     plant = make_run_plant(arm_params)
     start_deg = np.degrees(plant.initial_positions)
     return tuple(s.for_joints(plant.n_joints, offset_deg=start_deg) for s in specs)

@@ -16,9 +16,9 @@ one at that period (of scenario two too, if it is named).
 ``--sim-params`` may describe the paper's arm or, with ``model_file``, an arm given as an
 MJCF or URDF model (:mod:`aitsm_control.trials.sim_arm`): every run then simulates that arm
 through the plant interface (offline) or through the simulator node, the reference is the
-sinusoid about the arm's ``initial_positions`` on every joint, and scenario two (a payload
-only the paper's arm carries) is left out unless asked for, which is an error. The law's
-params file must name the model's joints (``joint_names``).
+sinusoid about the arm's ``initial_positions`` on every joint, and scenario two's payload
+sits at the model's ``payload`` site. The law's params file must name the model's joints
+(``joint_names``).
 
 ``--scenario excitation`` (not part of the matrix) records an exciting motion for
 ``identify``: each law tracks a band-limited multi-sine from the arm's start pose
@@ -338,12 +338,12 @@ def _select(args, parser):
 
 
 def _for_model_arm(specs, args, arm_params, path):
-    """The runs for a model-file arm: no payload, the sinusoid about its start pose."""
+    """The runs for a model-file arm: the sinusoid about its start pose."""
     if args.excitation:
         raise ValueError(f'--scenario {EXCITATION_SCENARIO}: identify works on the paper arm '
                          f'only, not on {arm_params.model_file}')
     try:
-        return runs_for_arm(specs, arm_params, payload_named=bool(args.scenario))
+        return runs_for_arm(specs, arm_params)
     except ValueError as exc:
         raise ValueError(f'{path}: {exc}') from None
 

@@ -121,15 +121,11 @@ def node_arguments(spec, mode, namespace, sim_params, controller_params, bag_dir
     """
     import numpy as np
 
-    from aitsm_control.trials.sim_arm import is_model_file_arm
-
     period = _list([spec.period_s] * len(spec.amplitude_deg))
     amplitude = _list(np.radians(spec.amplitude_deg))
     offset = _list(np.radians(spec.offset_deg))
-    sim = ['--params-file', str(sim_params), '-p', 'start_subscribers:=1',
-           '-p', 'start_topic:=controller/state']
-    if not is_model_file_arm(sim_params):  # only the paper's arm carries a payload
-        sim += ['-p', f'payload_kg:={spec.payload_kg!r}']
+    sim = ['--params-file', str(sim_params), '-p', f'payload_kg:={spec.payload_kg!r}',
+           '-p', 'start_subscribers:=1', '-p', 'start_topic:=controller/state']
     ctl = ['--params-file', str(controller_params), '-p', 'reference:=sinusoid',
            '-p', f'reference_period:={period}',
            '-p', f'reference_amplitude:={amplitude}', '-p', f'reference_offset:={offset}']

@@ -104,7 +104,7 @@ def scenario_set(kind, periods=None, scenarios=None, period_scale=None, arm_para
         Multiply the period of every run (short runs for tests; not the paper's runs).
     arm_params : ArmParams or ModelArmParams, optional
         The arm the runs are for (:func:`aitsm_control.trials.sim_arm.runs_for_arm`): a
-        model-file arm runs no payload and tracks about its start pose.
+        model-file arm tracks about its start pose.
 
     Returns
     -------
@@ -117,7 +117,7 @@ def scenario_set(kind, periods=None, scenarios=None, period_scale=None, arm_para
         specs = tuple(dataclasses.replace(s, period_s=s.period_s * float(period_scale))
                       for s in specs)
     if arm_params is not None:
-        specs = runs_for_arm(specs, arm_params, payload_named=scenarios is not None)
+        specs = runs_for_arm(specs, arm_params)
     return specs
 
 
