@@ -556,6 +556,12 @@ def test_a_model_file_arm_publishes_the_models_joints_held_by_their_gravity_torq
                             ListParameters.Request()).result.names
         assert 'model_file' in listed and 'payload_kg' in listed, listed
         assert 'link_masses' not in listed   # the paper arm's
+        results = probe.call(SetParameters, '/simulator/set_parameters',
+                             SetParameters.Request(parameters=[_param_msg('payload_kg', 0.3),
+                                                               _param_msg('payload_kg', -0.1)])
+                             ).results
+        assert results[0].successful and not results[1].successful
+        assert 'payload_kg' in results[1].reason and '>= 0' in results[1].reason
         assert sim.stop() == 0, sim.output()
     assert "simulating model 'planar3.xml', joints ['joint1', 'joint2', 'joint3']" \
         in sim.output()

@@ -36,8 +36,9 @@ Parameters are those of ``config/simulator.yaml`` (see ``docs/simulator.md``) pl
 relative ``model_file`` is relative to the params file that sets it (the node reads the
 ``--params-file`` arguments of its command line), otherwise to the working directory; a
 missing or broken model file is an error naming the file (and MuJoCo's message), exit code
-2, before anything is published. Only the paper's arm's ``payload_kg`` can be changed while
-running (``ros2 param set /simulator payload_kg 0.5``); it takes effect at the next tick.
+2, before anything is published. Only ``payload_kg`` (of a plant that has one, as both
+kinds do) can be changed while running (``ros2 param set /simulator payload_kg 0.5``); it
+takes effect at the next tick.
 Everything else is read-only. A key of a params file that is not a parameter is warned
 about and ignored.
 
@@ -68,7 +69,7 @@ from std_msgs.msg import Float64MultiArray
 
 from aitsm_control.control import realtime, safety
 from aitsm_control.control.throttle import Throttle
-from aitsm_control.core.schema import PER_JOINT, SCALAR
+from aitsm_control.core.schema import PER_JOINT, SCALAR, by_name
 from aitsm_control.nodes.simulator_drive import (
     LATE_FACTOR,
     MAX_CATCH_UP_TICKS,
@@ -175,13 +176,14 @@ class SimulatorNode(Node):
         except ValueError as exc:
             raise SimulatorConfigError(str(exc)) from None
         settings = read_settings(values)
+        self._specs = by_name(plant_schema(model_file) + SETTINGS)  # for live changes
         self.executor_kind = settings['executor']  # read by main()
         self.realtime_settings = settings['realtime']  # applied by main()
         self._hold = settings['hold_until_first_command']
         self._names = list(self._arm.joint_names)
         self._period = self._arm.dt
         self._period_ns = int(round(self._period * 1e9))
-        # The live payload of a plant that carries one (the paper's arm).
+        # The live payload of a plant that carries one.
         self._has_payload = 'payload_kg' in values and hasattr(self._arm, 'payload_kg')
 
         # Warm-up (Numba's JIT, MuJoCo's first step), so that the first ticks are not late;
@@ -280,7 +282,7 @@ class SimulatorNode(Node):
         # rclpy has refused read-only parameters and wrong types; the live ones get the
         # schema's check (payload_kg >= 0).
         for p in params:
-            spec = PARAMETERS.get(p.name)
+            spec = self._specs.get(p.name)
             if spec is not None and not spec.read_only:
                 try:
                     spec.parse(python_value(p.value))

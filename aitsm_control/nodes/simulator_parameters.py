@@ -12,7 +12,7 @@ declared first):
 The node declares the schema (:func:`aitsm_control.ros.parameters.declare_parameters`),
 :func:`read_settings` checks the settings, :func:`make_plant` builds the plant from the
 arm's values, and ``docs/simulator.md`` holds :func:`parameter_table_markdown`. Only
-``payload_kg`` (the paper's arm) is live.
+``payload_kg`` is live.
 """
 
 import os
