@@ -68,6 +68,8 @@ class Law:
     tuned_config_file : str
         Its params file in ``config/`` with gains from ``tune`` (the comparison of the laws
         tuned with the same budget).
+    color : str
+        Its matplotlib colour in the figures of ``trial`` and ``tune``.
     """
 
     kind: str
@@ -81,6 +83,7 @@ class Law:
     tune_ranges: dict = field(default_factory=dict)
     config_file: str = ''
     tuned_config_file: str = ''
+    color: str = ''
 
     @property
     def kernel(self):

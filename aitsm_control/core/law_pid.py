@@ -310,4 +310,4 @@ LAW = Law(
     tune_held=('i_clamp_max', 'i_clamp_min', 'antiwindup_strategy', 'tracking_time_constant'),
     tune_ranges={'ff_velocity_scale': (0.0, 1.0, False)},
     # config/pid.yaml holds gains from tune: there are no paper gains to ship beside them.
-    config_file='pid.yaml', tuned_config_file='pid.yaml')
+    config_file='pid.yaml', tuned_config_file='pid.yaml', color='tab:green')

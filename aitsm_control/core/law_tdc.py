@@ -131,4 +131,4 @@ LAW = Law(
                  'ddq_delayed': 'acceleration eta ago [rad/s^2]',
                  'tau_raw': 'torque before the clip [N m]', 'tau': 'torque commanded [N m]'},
     # config/tdc.yaml holds gains from tune: there are no paper gains to ship beside them.
-    config_file='tdc.yaml', tuned_config_file='tdc.yaml')
+    config_file='tdc.yaml', tuned_config_file='tdc.yaml', color='tab:purple')

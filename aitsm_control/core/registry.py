@@ -20,13 +20,13 @@ _AITSM = Law(
     summary='aitsm = the proposed TDE-AITSM law', specs=tuple(AITSM_SPECS),
     gains_class=AitsmController.gains_class, controller_class=AitsmController,
     diagnostics=AITSM_DIAGNOSTICS, config_file='aitsm.yaml',
-    tuned_config_file='aitsm_tuned.yaml')
+    tuned_config_file='aitsm_tuned.yaml', color='tab:blue')
 _ITSM = Law(
     kind='itsm', label='Controller 2',
     summary="itsm = the paper's Controller 2 (ITSM of [52] with TDE)", specs=tuple(ITSM_SPECS),
     gains_class=ItsmController.gains_class, controller_class=ItsmController,
     diagnostics=ITSM_DIAGNOSTICS, config_file='itsm.yaml',
-    tuned_config_file='itsm_tuned.yaml')
+    tuned_config_file='itsm_tuned.yaml', color='tab:red')
 
 #: Every law, by ``controller_type``, in the order of the docs and the reports.
 LAWS = {law.kind: law for law in (_AITSM, _ITSM, law_pid.LAW, law_tdc.LAW)}

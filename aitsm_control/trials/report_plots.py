@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from aitsm_control.core import LAWS
 from aitsm_control.trials.report_text import LABELS
 
 __all__ = ['PLOT_POINTS', 'decimate_envelope', 'write_plots']
@@ -20,7 +21,7 @@ __all__ = ['PLOT_POINTS', 'decimate_envelope', 'write_plots']
 #: Points per plotted line after decimation (min/max envelope, so chattering stays visible).
 PLOT_POINTS = 4000
 
-_COLORS = {'aitsm': 'tab:blue', 'itsm': 'tab:red', 'pid': 'tab:green', 'tdc': 'tab:purple'}
+_COLORS = {kind: law.color or None for kind, law in LAWS.items()}
 
 
 def decimate_envelope(t, y, max_points=PLOT_POINTS):

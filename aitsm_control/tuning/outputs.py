@@ -37,9 +37,10 @@ from .evaluation import PENALTY
 PICK_RULES = ('reference', 'cells', 'tracking', 'smoothness', 'chattering=X', 'trial=N')
 #: The gain sets of the comparison, in table order: the paper's laws, then the others
 #: (``paper`` is a law's base params file: the paper's gains, or a law's start gains).
-GAIN_SETS = (('aitsm', 'tuned'), ('itsm', 'paper'), ('itsm', 'tuned'), ('aitsm', 'paper'),
-             ('pid', 'tuned'), ('pid', 'paper'), ('tdc', 'tuned'), ('tdc', 'paper'))
-_COLORS = {'aitsm': 'tab:blue', 'itsm': 'tab:red', 'pid': 'tab:green', 'tdc': 'tab:purple'}
+GAIN_SETS = (('aitsm', 'tuned'), ('itsm', 'paper'), ('itsm', 'tuned'), ('aitsm', 'paper')) + \
+    tuple((kind, which) for kind in LAWS if kind not in ('aitsm', 'itsm')
+          for which in ('tuned', 'paper'))
+_COLORS = {kind: law.color or None for kind, law in LAWS.items()}
 
 
 def set_label(kind, which):
