@@ -70,6 +70,11 @@ from .study import (
     run_worker,
 )
 
+#: The reference point of the default pick rule and of the reports: this law with the
+#: paper's gains (the paper's Controller 2, against which the paper measures its law).
+REFERENCE_LAW = 'itsm'
+#: Laws whose base gains every report shows (the paper's two), besides the laws tuned.
+PAPER_LAWS = ('aitsm', 'itsm')
 #: Perturbed arms of ``--robust`` by default (besides the arm itself).
 DEFAULT_ROBUST_ARMS = 4
 #: Lock file held by a run that uses the default (local) storage.
@@ -419,17 +424,18 @@ def _command_text(argv):
 def _write_outputs(args, setup, studies, info_studies, argv_used=()):
     """Pick, write the params files, re-run the matrix, write the report and figures."""
     out = args.out
-    reference = evaluate(setup.base['itsm'], setup.specs['itsm'], setup.arms,
+    reference = evaluate(setup.base[REFERENCE_LAW], setup.specs[REFERENCE_LAW], setup.arms,
                          replicas=args.replicas)
     paper_points = {}
-    for kind in CONTROLLER_KINDS:
-        ev = reference if kind == 'itsm' else evaluate(setup.base[kind], setup.specs[kind],
-                                                       setup.arms, replicas=args.replicas)
+    shown = [k for k in CONTROLLER_KINDS if k in PAPER_LAWS or k in setup.laws]
+    for kind in shown:
+        ev = reference if kind == REFERENCE_LAW else evaluate(
+            setup.base[kind], setup.specs[kind], setup.arms, replicas=args.replicas)
         if not ev.penalized:
             paper_points[kind] = ev.values
     ref_values = None if reference.penalized else reference.values
     trials_by_kind, fronts, picks, why, written = {}, {}, {}, {}, {}
-    gain_sets = {(kind, 'paper'): setup.base[kind] for kind in CONTROLLER_KINDS}
+    gain_sets = {(kind, 'paper'): setup.base[kind] for kind in shown}
     for kind, study in studies.items():
         trials = first_complete(study, args.trials)
         trials_by_kind[kind] = trials
@@ -461,7 +467,7 @@ def _write_outputs(args, setup, studies, info_studies, argv_used=()):
     # How much of each score is luck: the picks and the reference with their gains nudged.
     nudges = {}
     for (kind, which), params in gain_sets.items():
-        if which == 'tuned' or kind == 'itsm':
+        if which == 'tuned' or kind == REFERENCE_LAW:
             nudges[(kind, which)] = nudged_spread(kind, params, setup.specs[kind], setup.arms)
     records = outputs.rerun_matrix(gain_sets, setup.specs, setup.arm, jobs=setup.workers)
     runs_by_set = outputs.summaries(records)
@@ -482,7 +488,7 @@ def _write_outputs(args, setup, studies, info_studies, argv_used=()):
         'paths': {k: str(p) for k, p in written.items()},
         'nudges': nudges,
         'scores': {**{(k, 'tuned'): picks[k].values for k in picks if picks[k] is not None},
-                   **({('itsm', 'paper'): ref_values} if ref_values else {})},
+                   **({(REFERENCE_LAW, 'paper'): ref_values} if ref_values else {})},
     }
     (out / 'report.md').write_text(outputs.render_report(info), encoding='utf-8')
     summary = {
