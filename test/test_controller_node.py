@@ -770,7 +770,7 @@ def test_float64_multi_array_command_format(rig):
 @pytest.mark.slow
 @pytest.mark.parametrize('args, phrase', [
     (('-p', 'gamma1:=1.2'), "parameter 'gamma1' = 1.2 is out of range: must be in (0, 1)"),
-    (('-p', 'controller_type:=pid'), "parameter 'controller_type' = 'pid': expected one of"),
+    (('-p', 'controller_type:=lqr'), "parameter 'controller_type' = 'lqr': expected one of"),
     (('-p', 'k1:=[0.1]'), "parameter 'k1' = [0.1] has 1 values, expected 2"),
     (('-p', 'rate_hz:=300.0'), "parameter 'eta' = 0.002 is out of range: must be a positive "
      'whole multiple of the sample period'),
