@@ -1,6 +1,10 @@
 """The discrete-time TDE-AITSM law and Controller 2, step by step as docs/law.md gives them.
 
-Both laws share the parts that are not the paper's contribution: the finite-difference
+The law object :class:`_TdeLaw` and the compiled helpers here (velocity, TDE back end,
+health check, fault output) are also what ``core/law_pid.py`` and ``core/law_tdc.py`` are
+built from; every law is one entry of :data:`aitsm_control.core.registry.LAWS`.
+
+Both paper laws share the parts that are not the paper's contribution: the finite-difference
 velocity, the time-delay estimate (14) with its history buffers, the optional low-pass
 filters, the output clip, and two guards that never act in normal operation: a clamp on
 the manifold integral (anti-windup) and a health check of every tick. They differ in the
