@@ -26,6 +26,8 @@
   <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
+  <!-- mujoco for the model-file arms of the simulator (pip rosdep key) -->
+  <exec_depend>python3-mujoco-pip</exec_depend>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
 

@@ -2,12 +2,13 @@
 
 Usage::
 
-    python bench/bench_tick.py [--ticks N] [--kind aitsm] [--paced] [--readers]
-        [--json]
+    python bench/bench_tick.py [--ticks N] [--kind aitsm] [--params FILE] [--paced]
+        [--readers] [--json]
 
-Builds a ``ControllerNode`` in this process (its own ROS_DOMAIN_ID and namespace), gives it
-one JointState through its subscription callback, then calls ``_on_timer`` directly
-``--ticks`` times (default 20000) after a warm-up, feeding a fresh sample before each
+Builds a ``ControllerNode`` in this process (its own ROS_DOMAIN_ID and namespace) from
+``--params`` (default ``config/<kind>.yaml``; ``config/panda_aitsm.yaml`` is the 7-joint
+arm), gives it one JointState through its subscription callback, then calls ``_on_timer``
+directly ``--ticks`` times (default 20000) after a warm-up, feeding a fresh sample before each
 tick, and prints median and p99 [us] of the whole tick and of its parts, each timed on its
 own in a loop of the same length:
 
@@ -106,11 +107,13 @@ except Exception:
 
 
 def _feeder(node):
+    # Any joint count: the node's own joints, alternately +-5 deg, a holding torque.
+    n = len(node.loop.joint_names)
     msg = JointState()
-    msg.name = ['joint1', 'joint2']
-    msg.position = [0.087, -0.087]
-    msg.velocity = [0.0, 0.0]
-    msg.effort = [10.0, 2.0]
+    msg.name = list(node.loop.joint_names)
+    msg.position = [0.087 * (-1) ** i for i in range(n)]
+    msg.velocity = [0.0] * n
+    msg.effort = [10.0 if i == 0 else 2.0 for i in range(n)]
     state = {'ns': time.time_ns()}
 
     def feed():
@@ -129,13 +132,13 @@ def _feeder(node):
     return feed, loop_only
 
 
-def run(kind, n, readers=False):
+def run(kind, n, readers=False, params_file=None):
     import subprocess
 
     domain = random.SystemRandom().randint(1, 101)
     os.environ['ROS_DOMAIN_ID'] = str(domain)
-    rclpy.init(args=['--ros-args', '--params-file', str(REPO / 'config' / f'{kind}.yaml')],
-               domain_id=domain)
+    params_file = params_file or REPO / 'config' / f'{kind}.yaml'
+    rclpy.init(args=['--ros-args', '--params-file', str(params_file)], domain_id=domain)
     namespace = f'/bench{random.SystemRandom().getrandbits(32):08x}'
     node = ControllerNode(namespace=namespace)
     reader = None
@@ -163,8 +166,9 @@ def run(kind, n, readers=False):
         results['loop.receive+tick (no ROS)'] = _stats(_time_loop(loop_only, n))
 
         law = node.loop.law
-        q = np.array([0.087, -0.087])
-        z = np.zeros(2)
+        joints = len(node.loop.joint_names)
+        q = np.array([0.087 * (-1) ** i for i in range(joints)])
+        z = np.zeros(joints)
         results['law.step'] = _stats(_time_loop(lambda: law.step(q, z, z, z), n))
         results['law.diagnostics()'] = _stats(_time_loop(law.diagnostics, n))
         reference = node.loop.reference
@@ -195,7 +199,10 @@ def run(kind, n, readers=False):
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--ticks', type=int, default=20000)
-    parser.add_argument('--kind', choices=('aitsm', 'itsm'), default='aitsm')
+    parser.add_argument('--kind', default='aitsm',
+                        help='a controller_type (default aitsm): config/<kind>.yaml')
+    parser.add_argument('--params', type=Path, default=None,
+                        help='controller params file (default config/<kind>.yaml)')
     parser.add_argument('--json', action='store_true')
     parser.add_argument('--paced', action='store_true', help='1 ms between timed calls')
     parser.add_argument('--spin', action='store_true',
@@ -208,10 +215,11 @@ def main(argv=None):
     PACE_SPIN = bool(args.spin)
     with open('/proc/loadavg') as f:
         load = f.read().split()[0]
-    results = run(args.kind, args.ticks, args.readers)
+    results = run(args.kind, args.ticks, args.readers, args.params)
     pacing = ('back to back' if not args.paced
               else 'paced 1 ms, spinning' if args.spin else 'paced 1 ms, sleeping')
-    print(f'{args.kind}, {args.ticks} ticks, load {load}, {pacing}, '
+    source = args.params or f'config/{args.kind}.yaml'
+    print(f'{source}, {args.ticks} ticks, load {load}, {pacing}, '
           f'{"a reader" if args.readers else "no reader"} on the topics')
     for name, r in results.items():
         print(f'  {name:28s} p50 {r["p50_us"]:7.2f} us  p99 {r["p99_us"]:7.2f} us')
