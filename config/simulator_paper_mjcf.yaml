@@ -5,7 +5,7 @@
 /**/simulator:
   ros__parameters:
     # --- the arm ---
-    # the model, relative to this file: links, friction, effort limit, timestep [-]
+    # the model, relative to this file: links, viscous friction, effort limit, timestep [-]
     model_file: models/paper_arm.xml
     # control / simulation rate, paper (1 ms sampling) [Hz]
     rate_hz: 1000.0
@@ -19,6 +19,11 @@
     disturbance_torque: [0.0, 0.0]
     disturbance_amplitude: [0.0, 0.0]
     disturbance_frequency_hz: [0.0, 0.0]
+    # link Coulomb friction f_c of eq. 2, smoothed as f_c tanh(dq / v_s) [N*m], assumed
+    # (config/simulator.yaml's); the viscous part is the model's joint damping
+    coulomb_friction: [0.3, 0.15]
+    # tanh smoothing velocity v_s of the Coulomb friction [rad/s], assumed
+    friction_velocity_scale: 0.01
     # initial link angles q0, (5 deg, -5 deg) [rad], paper ("non-zero initial position")
     initial_positions: [0.0872665, -0.0872665]
     # seed of the measurement-noise generator [-]

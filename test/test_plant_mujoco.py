@@ -228,6 +228,73 @@ def test_sinusoidal_disturbance_acts_within_the_period():
     np.testing.assert_allclose(q[:, 0], expected, rtol=0, atol=0.02 * np.max(np.abs(expected)))
 
 
+# ---------------------------------------------------------------------- Coulomb friction
+def weightless_pendulum(tmp_path, **kw) -> MujocoArm:
+    """The test pendulum with gravity off: a free rotor of inertia I_PIVOT about its hinge."""
+    model_file = tmp_path / 'rotor.xml'
+    model_file.write_text(PENDULUM.read_text().replace('gravity="0 -9.81 0"',
+                                                       'gravity="0 0 0"'))
+    kw.setdefault('encoder_resolution_deg', 0.0)
+    return MujocoArm(ModelArmParams(model_file=str(model_file), **kw))
+
+
+def test_coulomb_friction_balances_a_constant_torque_at_the_tanh_speed(tmp_path):
+    # A constant torque tau < f_c on a free rotor: it speeds up until f_c tanh(v / v_s) =
+    # tau, v = v_s artanh(tau / f_c). The step's fixed point is the exact balance. With
+    # v_s = 0.2 mrad/s the slope there, (f_c / v_s)(1 - (tau / f_c)^2) / I = 4500 1/s, is
+    # stable only when the friction is re-evaluated at every 0.1 ms MuJoCo step (0.45),
+    # not once per 1 ms control period (4.5).
+    f_c, v_s, tau = 0.3, 0.0002, 0.15
+    arm = weightless_pendulum(tmp_path, coulomb_friction=f_c, friction_velocity_scale=v_s,
+                              timestep=0.0001)
+    assert arm.n_substeps == 10
+    arm.reset([0.0])
+    _, dq = swing(arm, 0.5, tau=[tau])
+    v = v_s * math.atanh(tau / f_c)
+    np.testing.assert_allclose(dq[-100:, 0], v, rtol=1e-9)
+    np.testing.assert_allclose(arm.measure()[2], [tau], rtol=0)
+
+
+def test_coulomb_friction_drains_energy_at_f_c_tanh_v_over_v_s_times_v(tmp_path):
+    # A free rotor spun up by 1 N m for 0.5 s, then coasting: the friction is its only
+    # force, dE/dt = -f_c tanh(v / v_s) v. Per period, the semi-implicit Euler step's loss
+    # differs from h * f_c tanh(v / v_s) v by h^2 f_c^2 / (2 I) per step, a relative
+    # h f_c / (2 I v) < 1e-3 at v > 0.6 rad/s. Above v_s the deceleration is f_c / I.
+    f_c, v_s, h = 0.3, 0.01, 0.0005
+    arm = weightless_pendulum(tmp_path, coulomb_friction=f_c, friction_velocity_scale=v_s,
+                              timestep=h)
+    arm.reset([0.0])
+    swing(arm, 0.5, tau=[1.0])
+    v0 = float(arm.dq[0])
+    # (1 - f_c) * 0.5 s / I = 1.399 rad/s, plus what the tanh spares below v_s at the start
+    assert 1.399 < v0 < 1.41
+    energies, speeds = [arm.energy()], [v0]
+    for _ in range(2000):
+        arm.step([0.0])
+        energies.append(arm.energy())
+        speeds.append(float(arm.dq[0]))
+    energies, speeds = np.array(energies), np.array(speeds)
+    np.testing.assert_allclose(energies, 0.5 * I_PIVOT * speeds ** 2, rtol=1e-12)
+    fast = speeds[1:] > 0.6
+    assert fast.sum() > 600
+    mid = 0.5 * (speeds[:-1] + speeds[1:])
+    rate = -np.diff(energies) / DT
+    np.testing.assert_allclose(rate[fast], (f_c * np.tanh(mid / v_s) * mid)[fast], rtol=1e-3)
+    np.testing.assert_allclose(-np.diff(speeds)[fast] / DT, f_c / I_PIVOT, rtol=1e-9)
+    # the rotor stops (v0 I / f_c = 1.17 s) and stays at rest: no creep back
+    assert abs(arm.dq[0]) < 1e-6
+
+
+def test_coulomb_friction_keys_are_checked():
+    with pytest.raises(ValueError, match=r"'coulomb_friction' = -0.1 is out of range"):
+        ModelArmParams(model_file=str(PLANAR3), coulomb_friction=-0.1)
+    with pytest.raises(ValueError, match=r"'friction_velocity_scale' = 0.0 is out of range"):
+        ModelArmParams(model_file=str(PLANAR3), friction_velocity_scale=0.0)
+    bad = ModelArmParams(model_file=str(PLANAR3), coulomb_friction=[0.1, 0.2])
+    with pytest.raises(ValueError, match=r"'coulomb_friction' = \[0.1, 0.2\] has 2 values"):
+        MujocoArm(bad)
+
+
 # ---------------------------------------------------------------------- elastic transmission
 def test_elastic_transmission_holds_and_preloads_the_cable():
     arm = pendulum(elastic_transmission=True, motor_inertia=0.03, motor_damping=0.3,

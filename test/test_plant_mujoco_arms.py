@@ -9,7 +9,6 @@ over the URDF's links, and an MJCF export of the same arm.
 """
 
 import math
-import re
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -31,25 +30,22 @@ PAPER_MJCF = CONFIG / 'models' / 'paper_arm.xml'
 PANDA_URDF = CONFIG / 'models' / 'panda' / 'panda.urdf'
 
 
-def paper_pair(tmp_path, friction=True, **changes):
+def paper_pair(friction=True, **changes):
     """(FlexibleJointArm, MujocoArm) of the paper's arm, with the same changes to both."""
     arm_params = load_simulator_params(CONFIG / 'simulator.yaml')
     model_params = make_plant(CONFIG / 'simulator_paper_mjcf.yaml').params.to_mapping()
-    model_file = PAPER_MJCF
     if not friction:
         arm_params = arm_params.replace(coulomb_friction=(0.0, 0.0))
-        model_file = tmp_path / 'paper_arm_frictionless.xml'
-        model_file.write_text(re.sub(r'frictionloss="[^"]*"', 'frictionloss="0"',
-                                     PAPER_MJCF.read_text()))
+        model_params.update(coulomb_friction=0.0)
     fj_changes = {k: v for k, v in changes.items() if k != 'timestep'}
-    model_params.update(changes, model_file=str(model_file))
+    model_params.update(changes)
     return (FlexibleJointArm(arm_params.replace(**fj_changes)),
             MujocoArm(ModelArmParams(**model_params)))
 
 
 # ---------------------------------------------------------------------- the paper's arm
-def test_paper_mjcf_is_the_2_joint_arm(tmp_path):
-    fj, mj = paper_pair(tmp_path)
+def test_paper_mjcf_is_the_2_joint_arm():
+    fj, mj = paper_pair()
     assert mj.joint_names == fj.joint_names == ('joint1', 'joint2')
     np.testing.assert_array_equal(mj.effort_limit, fj.effort_limit)
     np.testing.assert_array_equal(mj.initial_positions, fj.params.initial_positions)
@@ -62,8 +58,8 @@ def test_paper_mjcf_is_the_2_joint_arm(tmp_path):
     np.testing.assert_allclose(mj.phi, fj.phi, rtol=1e-12)
 
 
-def test_paper_mjcf_holds_as_flexible_joint_arm(tmp_path):
-    fj, mj = paper_pair(tmp_path)
+def test_paper_mjcf_holds_as_flexible_joint_arm():
+    fj, mj = paper_pair()
     hold = fj.gravity_torque()
     np.testing.assert_allclose(mj.measure()[2], fj.measure()[2], rtol=1e-14)
     for _ in range(1000):
@@ -74,12 +70,13 @@ def test_paper_mjcf_holds_as_flexible_joint_arm(tmp_path):
     np.testing.assert_array_equal(mj.measure()[0], fj.measure()[0])
 
 
-def test_paper_mjcf_free_fall_converges_to_flexible_joint_arm_at_first_order(tmp_path):
-    # Torque-free fall for 0.3 s without Coulomb friction (the one term that differs).
+def test_paper_mjcf_free_fall_converges_to_flexible_joint_arm_at_first_order():
+    # Torque-free fall for 0.3 s without Coulomb friction (its stiff tanh is tested on its
+    # own, test_plant_mujoco.py), so that the step's first-order error shows alone.
     # FlexibleJointArm's RK4 at 0.1 ms is the reference; MuJoCo's semi-implicit Euler is a
     # first-order method, so its deviation halves with the timestep.
     def deviation(h):
-        fj, mj = paper_pair(tmp_path, friction=False, timestep=h, encoder_resolution_deg=0.0)
+        fj, mj = paper_pair(friction=False, timestep=h, encoder_resolution_deg=0.0)
         fj.reset([0.3, 0.2])
         mj.reset([0.3, 0.2])
         worst = 0.0
@@ -94,8 +91,8 @@ def test_paper_mjcf_free_fall_converges_to_flexible_joint_arm_at_first_order(tmp
     assert 1.8 < coarse / fine < 2.2
 
 
-def _closed_loop_pair(tmp_path, kind, period, friction):
-    fj, mj = paper_pair(tmp_path, friction=friction)
+def _closed_loop_pair(kind, period, friction):
+    fj, mj = paper_pair(friction=friction)
     params = load_params_file(CONFIG / f'{kind}.yaml', 'controller')
     spec = RunSpec(kind, 'one', period)
     return [run_plant(kind, params, arm, spec.reference(), spec.duration_s, spec.window_s)[1]
@@ -108,20 +105,23 @@ def _assert_within_5_percent(reference, model):
     np.testing.assert_allclose(model['effort_rms'], reference['effort_rms'], rtol=0.05)
 
 
-def test_paper_mjcf_closed_loop_matches_flexible_joint_arm(tmp_path):
-    # The shipped files: the AITSM law at T = 20 s. MuJoCo's friction loss is a soft
-    # constraint, not the tanh of eq. (2); its softness (solreffriction) is the one that
-    # matches here (docs/simulator.md, "The paper's arm as MJCF").
-    reference, model = _closed_loop_pair(tmp_path, 'aitsm', 20.0, friction=True)
+@pytest.mark.parametrize('kind, period', [
+    ('aitsm', 20.0), pytest.param('aitsm', 40.0, marks=pytest.mark.slow), ('itsm', 20.0)])
+def test_paper_mjcf_closed_loop_matches_flexible_joint_arm(kind, period):
+    # The shipped files, with the tanh Coulomb friction of eq. (2) the simulator adds to
+    # the MJCF arm: within 5 % at the fast and the slow period, where the arm creeps
+    # through the velocity reversals (measured by bench/paper_mjcf_match.py: at most
+    # 1.6 % in RMS error, 2.8 % in RMS torque; docs/simulator.md).
+    reference, model = _closed_loop_pair(kind, period, friction=True)
     _assert_within_5_percent(reference, model)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize('kind, period', [('aitsm', 40.0), ('itsm', 20.0)])
-def test_paper_mjcf_closed_loop_without_coulomb_friction(tmp_path, kind, period):
-    # Without the term the two models write differently, the runs agree to well within 5 %
-    # at the slowest period too (measured: 0.5 %, the encoder's quantization steps).
-    reference, model = _closed_loop_pair(tmp_path, kind, period, friction=False)
+def test_paper_mjcf_closed_loop_without_coulomb_friction(kind, period):
+    # Without Coulomb friction the runs agree to well within 5 % at the slowest period too
+    # (measured: 0.5 %, the encoder's quantization steps).
+    reference, model = _closed_loop_pair(kind, period, friction=False)
     _assert_within_5_percent(reference, model)
     np.testing.assert_allclose(model['rmse_deg'], reference['rmse_deg'], rtol=0.02)
 
@@ -383,10 +383,10 @@ def test_panda_controller_holds_with_the_law():
     assert np.all(metrics['maxe_true_deg'] < 1.0)
 
 
-def test_paper_mjcf_payload_is_flexible_joint_arms(tmp_path):
+def test_paper_mjcf_payload_is_flexible_joint_arms():
     # The point payload at the model's 'payload' site, the tip of link 2: the same gravity
     # torque and mass matrix as the 2-joint model's tip payload, set live.
-    fj, mj = paper_pair(tmp_path)
+    fj, mj = paper_pair()
     rng = np.random.default_rng(5)
     for payload in (0.5, 2.0, 0.0):
         fj.payload_kg = payload
@@ -403,8 +403,8 @@ def test_paper_mjcf_payload_is_flexible_joint_arms(tmp_path):
     assert mj.payload_kg == 0.0
 
 
-def test_payload_taken_up_live_sags_the_held_arm(tmp_path):
-    fj, mj = paper_pair(tmp_path, encoder_resolution_deg=0.0)
+def test_payload_taken_up_live_sags_the_held_arm():
+    fj, mj = paper_pair(encoder_resolution_deg=0.0)
     hold = mj.gravity_torque()
     mj.payload_kg = 0.5
     for _ in range(20):

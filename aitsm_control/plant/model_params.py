@@ -4,11 +4,11 @@ A simulator params file with a ``model_file`` key describes an arm whose dynamic
 the model file: its joints, masses, inertias, gravity, timestep, damping, armature and
 friction loss. The keys of :data:`MODEL_ARM_PARAMS` are what the simulator adds to the
 model, as it adds them to the paper's arm (:class:`~aitsm_control.plant.ArmParams`):
-encoder quantization, position noise, actuation delay, a disturbance torque, the initial
-positions, and an optional elastic transmission per joint (the paper's cable model,
-eqs. (1) and (3)). The number of joints is known only once the model is loaded, so a
-per-joint key takes one number for every joint or a list of n; :meth:`ModelArmParams.per_joint`
-resolves it against n.
+encoder quantization, position noise, actuation delay, a disturbance torque, a smooth
+Coulomb friction on the links (the tanh of eq. (2)), the initial positions, and an optional
+elastic transmission per joint (the paper's cable model, eqs. (1) and (3)). The number of
+joints is known only once the model is loaded, so a per-joint key takes one number for
+every joint or a list of n; :meth:`ModelArmParams.per_joint` resolves it against n.
 
 This module never imports rclpy (nor mujoco).
 """
@@ -71,6 +71,10 @@ MODEL_ARM_PARAMS = (
           'tau_d.', 0.0),
     _spec('disturbance_frequency_hz', PER_JOINT, 'Hz', 'Frequency of the sinusoidal part of '
           'tau_d.', 0.0, **_NONNEG),
+    _spec('coulomb_friction', PER_JOINT, 'N*m', 'Link Coulomb friction f_c of eq. (2), smoothed '
+          "as f_c*tanh(dq/v_s), added to the model's own friction; 0 = off.", 0.0, **_NONNEG),
+    _spec('friction_velocity_scale', PER_JOINT, 'rad/s', 'tanh smoothing velocity v_s of the '
+          'Coulomb friction.', 0.01, **_POS),
     _spec('initial_positions', PER_JOINT, 'rad', 'Initial joint positions q0, a static '
           "equilibrium held by the gravity torque; default the model's qpos0.", [],
           _FROM_MODEL),
@@ -132,6 +136,10 @@ class ModelArmParams:
     actuation_delay_ticks : int
     disturbance_torque, disturbance_amplitude : float or tuple [N m]
     disturbance_frequency_hz : float or tuple [Hz]
+    coulomb_friction : float or tuple [N m]
+        f_c of the link friction ``-f_c tanh(dq / v_s)``; 0 = off.
+    friction_velocity_scale : float or tuple [rad/s]
+        v_s of the tanh.
     initial_positions : float, tuple or None [rad]
     seed : int
     payload_kg : float [kg]
@@ -153,6 +161,8 @@ class ModelArmParams:
     disturbance_torque: Any = 0.0
     disturbance_amplitude: Any = 0.0
     disturbance_frequency_hz: Any = 0.0
+    coulomb_friction: Any = 0.0
+    friction_velocity_scale: Any = 0.01
     initial_positions: Any = None
     seed: int = 0
     payload_kg: float = 0.0

@@ -18,6 +18,11 @@ file"):
   held over the control period; the effort reported is that applied torque.
 - **Disturbance.** ``tau_d = d_0 + A sin(2 pi f t)`` per joint is subtracted on the link
   side (eq. (2)); ``t`` restarts at every reset.
+- **Coulomb friction** (``coulomb_friction``, ``friction_velocity_scale``): the link
+  friction ``f_c tanh(dq / v_s)`` of eq. (2), subtracted on the link side as
+  ``FlexibleJointArm`` does, on top of the model's own damping and friction loss. It is
+  evaluated at the rate at the start of every MuJoCo step (its slope ``f_c / v_s`` is
+  stiff: once per control period would be neither stable nor accurate).
 - **Encoder.** ``q_meas = round((q + n) / res) * res`` with n ~ N(0, position_noise_std^2)
   from ``numpy.random.default_rng(seed)``, re-seeded at every reset; ``dq_meas`` is the
   finite difference of ``q_meas`` over the control period (0 right after a reset).
@@ -231,7 +236,7 @@ def _with_point_mass(m0, c0, inertia0, quat0, mass, point):
 # ---------------------------------------------------------------------- kernels
 # Rows of the packed per-joint arrays the kernels take (fewer arrays: a cheaper call).
 _ADR_QPOS, _ADR_DOF = 0, 1
-_P_KP, _P_KD, _P_D0, _P_AMP, _P_OMEGA, _P_INERTIA, _P_DAMPING = range(7)
+_P_KP, _P_KD, _P_D0, _P_AMP, _P_OMEGA, _P_INERTIA, _P_DAMPING, _P_FC, _P_VS = range(9)
 _S_PHI, _S_DPHI, _S_TAU_S, _S_U = range(4)
 
 
@@ -263,7 +268,8 @@ def _substep(qpos, qvel, qfrc, adr, jp, js, h, t, elastic, advance, drive):
     the motors, eq. (1), with the cable torque of the substep's start. With ``drive``:
     write the joint torque of the next substep, starting at ``t``, into ``qfrc``: the
     applied torque (rigid) or the cable torque of eq. (3) at the current state (elastic),
-    less the disturbance ``tau_d(t)``.
+    less the disturbance ``tau_d(t)`` and the link's Coulomb friction
+    ``f_c tanh(dq / v_s)`` of eq. (2) at the current rate (held over the substep).
     """
     for j in range(adr.shape[1]):
         if advance:
@@ -281,6 +287,8 @@ def _substep(qpos, qvel, qfrc, adr, jp, js, h, t, elastic, advance, drive):
             td = jp[_P_D0, j]
             if jp[_P_AMP, j] != 0.0:
                 td += jp[_P_AMP, j] * math.sin(jp[_P_OMEGA, j] * t)
+            if jp[_P_FC, j] != 0.0:
+                td += jp[_P_FC, j] * math.tanh(qvel[adr[_ADR_DOF, j]] / jp[_P_VS, j])
             qfrc[adr[_ADR_DOF, j]] = ts - td
 
 
@@ -350,11 +358,14 @@ class MujocoArm:
                     "the simulator parameter 'effort_limit'")
             limits = model_limits
         self._lim = np.ascontiguousarray(limits, dtype=np.float64)
-        jp = np.zeros((7, n))
+        jp = np.zeros((9, n))
         jp[_P_D0] = params.per_joint('disturbance_torque', n)
         jp[_P_AMP] = params.per_joint('disturbance_amplitude', n)
         jp[_P_OMEGA] = 2.0 * math.pi * params.per_joint('disturbance_frequency_hz', n)
         sinusoid = bool(np.any(jp[_P_AMP] != 0.0))
+        jp[_P_FC] = params.per_joint('coulomb_friction', n)
+        jp[_P_VS] = params.per_joint('friction_velocity_scale', n)
+        friction = bool(np.any(jp[_P_FC] != 0.0))
         # joint ranges of the actuated joints (-inf, inf where the model has none)
         limited = model.jnt_limited[joints].astype(bool)
         self._range = np.where(limited[:, None], model.jnt_range[joints],
@@ -372,8 +383,10 @@ class MujocoArm:
             jp[_P_KD] = params.per_joint('cable_damping', n)
         self._jp = jp
         self._inertia, self._kp = jp[_P_INERTIA], jp[_P_KP]
-        # rigid and no sinusoid: one torque for the whole period, one mj_step call
-        self._fused = not (self._elastic or sinusoid)
+        # rigid, no sinusoid, no Coulomb friction: one torque for the whole period, one
+        # mj_step call. The friction's tanh is stiff (slope f_c / v_s): it is re-evaluated
+        # at every MuJoCo step, as the cable torque and the sinusoid are.
+        self._fused = not (self._elastic or sinusoid or friction)
         self._delay = int(params.actuation_delay_ticks)
         self._res = math.radians(params.encoder_resolution_deg)
         self._std = float(params.position_noise_std)
@@ -606,7 +619,8 @@ class MujocoArm:
 
     def _integrate(self) -> None:
         """Advance the true state by one control period, substep by substep (elastic
-        transmission or sinusoidal disturbance), with the applied torque ``_u``."""
+        transmission, sinusoidal disturbance or Coulomb friction), with the applied torque
+        ``_u``."""
         m, d, h, elastic = self._m, self._d, self._h, self._elastic
         qpos, qvel, qfrc, adr, jp, js = (self._qpos, self._qvel, self._qfrc, self._adr,
                                          self._jp, self._js)

@@ -10,16 +10,19 @@
      them in the plane).
 
      Link friction f(dq) = f_c tanh(dq / v_s) + f_v dq of eq. (2): f_v is the joint damping;
-     f_c is MuJoCo's frictionloss, a soft constraint: it holds the joint still up to f_c
-     (stiction), where tanh gives no stiction and a slope f_c / v_s below v_s. -->
+     the smooth Coulomb term f_c tanh(dq / v_s) is not MuJoCo's (its frictionloss is a soft
+     constraint with stiction): the simulator adds it, from config/simulator_paper_mjcf.yaml
+     (coulomb_friction, friction_velocity_scale). The timestep resolves its slope
+     f_c / v_s: h times the largest eigenvalue of M(q)^-1 diag(f_c / v_s) is at most 0.7
+     here, below the 2 of the explicit step (see docs/simulator.md). -->
 <mujoco model="paper_arm">
   <option timestep="0.0005" gravity="0 -9.81 0"/>
   <worldbody>
     <body name="link1">
-      <joint name="joint1" type="hinge" axis="0 0 1" damping="0.1" frictionloss="0.3" solreffriction="0.01 1"/>
+      <joint name="joint1" type="hinge" axis="0 0 1" damping="0.1"/>
       <inertial pos="0.175 0 0" mass="2.5" diaginertia="0.00001 0.0255 0.0255"/>
       <body name="link2" pos="0.35 0 0">
-        <joint name="joint2" type="hinge" axis="0 0 1" damping="0.05" frictionloss="0.15" solreffriction="0.01 1"/>
+        <joint name="joint2" type="hinge" axis="0 0 1" damping="0.05"/>
         <inertial pos="0.15 0 0" mass="1.2" diaginertia="0.00001 0.009 0.009"/>
         <site name="payload" pos="0.30 0 0"/>
       </body>
