@@ -23,6 +23,10 @@
     disturbance_torque: 0.0
     disturbance_amplitude: 0.0
     disturbance_frequency_hz: 0.0
+    # link Coulomb friction f_c tanh(dq / v_s) of eq. 2 added by the simulator, 0 = off
+    # (the URDF has no friction) [N*m], and its tanh velocity v_s [rad/s]
+    coulomb_friction: 0.0
+    friction_velocity_scale: 0.01
     # initial joint positions: the Panda's "ready" pose [rad]
     initial_positions: [0.0, -0.785398, 0.0, -2.356194, 0.0, 1.570796, 0.785398]
     # seed of the measurement-noise generator [-]
