@@ -50,6 +50,12 @@ def set_label(kind, which):
     return f'{LABELS[kind]}, {"paper gains" if kind in ("aitsm", "itsm") else "base gains"}'
 
 
+def _base_words(kind):
+    """What a law's base params file holds: the paper's gains for the paper's two laws, a
+    law's start gains (its spec table's defaults or a file of the user's) for the others."""
+    return "paper's gains" if kind in ('aitsm', 'itsm') else 'start gains'
+
+
 # ----------------------------------------------------------------------------- the front
 
 
@@ -482,7 +488,7 @@ def front_lines(fronts, paper_points):
         paper = paper_points.get(kind)
         dominated = '' if paper is None else (
             f'; {sum(_dominates(t.values, paper) for t in front)} of them dominate the '
-            f"paper's gains ({paper[0]:.4f} deg, {paper[1]:.4f} N·m)")
+            f'{_base_words(kind)} ({paper[0]:.4f} deg, {paper[1]:.4f} N·m)')
         lines.append(f'- {LABELS[kind]}: {len(front)} points on the front, from '
                      f'{front[0].values[0]:.4f} deg at {front[0].values[1]:.4f} N·m (most '
                      f'accurate, trial {front[0].number}) to {smooth.values[0]:.4f} deg at '
@@ -576,7 +582,7 @@ def plot_fronts(path, trials_by_kind, fronts, paper_points, picks, reference=Non
             p = paper_points[kind]
             ax.plot(p[1], p[0], marker='*', markersize=14, color=_COLORS[kind],
                     markeredgecolor='k', linestyle='none',
-                    label=f"{LABELS[kind]}, paper's gains")
+                    label=f'{LABELS[kind]}, {_base_words(kind)}')
         if picks.get(kind) is not None:
             p = picks[kind].values
             ax.plot(p[1], p[0], marker='D', markersize=9, markerfacecolor='none',
@@ -666,7 +672,7 @@ def _front_table(kind, front, pick):
     for t in front:
         mark = 'picked' if pick is not None and t.number == pick.number else ''
         if t.user_attrs.get('base_point'):
-            mark = (mark + ', ' if mark else '') + "paper's gains"
+            mark = (mark + ', ' if mark else '') + _base_words(kind)
         lines.append(f'| {t.number} | {t.values[0]:.4f} | '
                      f'{t.user_attrs.get("maxe_deg", float("nan")):.4f} | {t.values[1]:.4f} '
                      f'| {mark} |')
