@@ -478,3 +478,25 @@ def test_a_model_file_arm_refuses_a_params_file_of_another_joint_count(tmp_path,
     assert main(['--out', str(tmp_path / 'b'), '--sim-params', sim, '--controller', 'aitsm',
                  '--period', '2', '--jobs', '1', '--no-plots']) == 1
     assert 'joint_names has 2 joints; the simulated arm has 3' in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_the_shipped_panda_files_track_with_every_tuned_law(tmp_path):
+    # config/panda_{aitsm,itsm,pid}.yaml come from tune on the Panda (T = 20 and 10 s); on
+    # the paper's T = 20 s sinusoid about the start pose each law tracks every joint: measured
+    # RMSE at most 0.074 (aitsm), 2.47 (itsm) and 0.42 deg (pid).
+    out = tmp_path / 'out'
+    assert main(['--out', str(out), '--sim-params', str(CONFIG / 'simulator_panda.yaml'),
+                 '--controller', 'aitsm,itsm,pid', '--scenario', 'one', '--period', '20',
+                 '--aitsm-params', str(CONFIG / 'panda_aitsm.yaml'),
+                 '--itsm-params', str(CONFIG / 'panda_itsm.yaml'),
+                 '--pid-params', str(CONFIG / 'panda_pid.yaml'),
+                 '--jobs', '1', '--no-plots']) == 0
+    runs = {r['controller']: r for r in json.loads((out / 'results.json').read_text())['runs']}
+    bounds = {'aitsm': 0.15, 'itsm': 5.0, 'pid': 0.8}
+    for law, bound in bounds.items():
+        rmse = runs[law]['rmse_deg']
+        assert len(rmse) == 7 and max(rmse) < bound, (law, rmse)
+    # JTC's PID, without TDE, is the smoothest of the three (0.12 against 0.64 and 2.04 N m).
+    chattering = {law: np.mean(runs[law]['chattering']) for law in bounds}
+    assert chattering['pid'] < min(chattering['aitsm'], chattering['itsm']), chattering
