@@ -23,9 +23,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_trajectory_node import Probe
+from test_trajectory_node import Probe, start_nodes
 
-from aitsm_control.control.realtime import scheduled
 from aitsm_control.core.params_file import load_params_file
 from aitsm_control.trials.trial_nodes import RunProcesses, domain_ids
 
@@ -67,20 +66,6 @@ def _start_pose(sim_params):
     return np.array(load_params_file(sim_params, 'simulator')['initial_positions'], float)
 
 
-def _start(procs, namespace, sim_params, controller_params, lockstep, priority=0):
-    sim = ['--params-file', str(sim_params), '-p', 'start_subscribers:=1',
-           '-p', 'start_topic:=controller/state']
-    ctl = ['--params-file', str(controller_params)]
-    if lockstep:
-        sim += ['-p', 'lockstep:=true', '-p', 'lockstep_timeout_s:=10.0']
-        ctl += ['-p', 'trigger:=state', '-p', 'use_sim_time:=true',
-                '-p', f'qos_overrides.{namespace}/joint_states.subscription.reliability:='
-                'reliable']
-    with scheduled(priority):
-        procs.start('simulator', 'aitsm_control.nodes.simulator', sim)
-        procs.start('controller', 'aitsm_control.nodes.controller', ctl)
-
-
 @pytest.fixture(scope='module', params=sorted(ARMS))
 def arm(request, tmp_path_factory):
     """Simulator + controller of one arm in lockstep (reference: hold), and a probe."""
@@ -91,7 +76,7 @@ def arm(request, tmp_path_factory):
     namespace = f'/arm{random.SystemRandom().getrandbits(40):010x}'
     probe = Probe(domain, namespace)
     procs = RunProcesses(namespace, domain, tmp)
-    _start(procs, namespace, sim_params, controller_params, lockstep=True)
+    start_nodes(procs, namespace, sim_params, controller_params, lockstep=True)
     try:
         probe.wait(lambda: probe.t() >= 0.0 and probe.node.count_subscribers(
             'controller/joint_trajectory') > 0, START_TIMEOUT, 'the controller')
@@ -185,7 +170,7 @@ def test_the_7_joint_arm_holds_and_moves_in_real_time(tmp_path):
     namespace = f'/rt{random.SystemRandom().getrandbits(40):010x}'
     probe = Probe(domain, namespace)
     procs = RunProcesses(namespace, domain, tmp_path)
-    _start(procs, namespace, sim_params, controller_params, lockstep=False,
+    start_nodes(procs, namespace, sim_params, controller_params, lockstep=False,
            priority=NODE_PRIORITY)
     arm = {'name': 'panda (real time)', 'domain': domain, 'namespace': namespace}
     try:

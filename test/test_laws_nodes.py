@@ -10,7 +10,7 @@ import random
 
 import numpy as np
 import pytest
-from test_trajectory_node import CONFIG, START_TIMEOUT, WAIT_S, Probe
+from test_trajectory_node import CONFIG, START_TIMEOUT, WAIT_S, Probe, start_nodes
 
 from aitsm_control.trials.trial_nodes import RunProcesses, domain_ids
 
@@ -31,15 +31,8 @@ def arm(request, tmp_path_factory):
     namespace = f'/{kind}{random.SystemRandom().getrandbits(40):010x}'
     probe = Probe(domain, namespace)
     procs = RunProcesses(namespace, domain, tmp)
-    procs.start('simulator', 'aitsm_control.nodes.simulator',
-                ['--params-file', str(CONFIG / 'simulator.yaml'), '-p', 'lockstep:=true',
-                 '-p', 'lockstep_timeout_s:=10.0',
-                 '-p', 'start_subscribers:=1', '-p', 'start_topic:=controller/state'])
-    procs.start('controller', 'aitsm_control.nodes.controller',
-                ['--params-file', str(CONFIG / f'{kind}.yaml'),
-                 '-p', 'trigger:=state', '-p', 'use_sim_time:=true',
-                 '-p', f'qos_overrides.{namespace}/joint_states.subscription.reliability:='
-                 'reliable'])
+    start_nodes(procs, namespace, CONFIG / 'simulator.yaml', CONFIG / f'{kind}.yaml',
+                lockstep=True)
     try:
         probe.wait(lambda: probe.t() >= 0.0 and probe.node.count_subscribers(
             'controller/joint_trajectory') > 0, START_TIMEOUT, 'the controller')

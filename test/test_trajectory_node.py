@@ -29,6 +29,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from aitsm_control.control.realtime import scheduled
 from aitsm_control.control.state_layout import decode_state
 from aitsm_control.ros.qos import reference_qos
 from aitsm_control.ros.spinning import BackgroundNode
@@ -113,6 +114,29 @@ class Probe(BackgroundNode):
         return np.array([s[key] for s in self.states if s['t'][0] >= since_t])
 
 
+def start_nodes(procs, namespace, sim_params, controller_params, lockstep, priority=0,
+                controller_args=()):
+    """Start ``simulator`` and ``controller`` in ``procs`` from their params files.
+
+    The simulator holds its first tick until the controller's state has a subscriber (the
+    test's probe). ``lockstep``: the simulator steps on each command and the controller on
+    each (reliable) sample, on the simulation's clock; else both run on their wall clocks.
+    ``priority``: SCHED_FIFO priority of both processes from their first instruction, 0 =
+    normal.
+    """
+    sim = ['--params-file', str(sim_params), '-p', 'start_subscribers:=1',
+           '-p', 'start_topic:=controller/state']
+    ctl = ['--params-file', str(controller_params), *controller_args]
+    if lockstep:
+        sim += ['-p', 'lockstep:=true', '-p', 'lockstep_timeout_s:=10.0']
+        ctl += ['-p', 'trigger:=state', '-p', 'use_sim_time:=true',
+                '-p', f'qos_overrides.{namespace}/joint_states.subscription.reliability:='
+                'reliable']
+    with scheduled(priority):
+        procs.start('simulator', 'aitsm_control.nodes.simulator', sim)
+        procs.start('controller', 'aitsm_control.nodes.controller', ctl)
+
+
 @pytest.fixture(scope='module')
 def arm(tmp_path_factory):
     """Simulator + controller (proposed law, reference: hold) and a probe, for the module."""
@@ -125,18 +149,10 @@ def arm(tmp_path_factory):
     # controller steps on each sample, and both keep the simulation's time, so that a stall of
     # a process on a shared machine pauses the arm instead of dropping it. Everything the
     # tests check (the reference, the tracking) is on that clock.
-    procs.start('simulator', 'aitsm_control.nodes.simulator',
-                ['--params-file', str(CONFIG / 'simulator.yaml'), '-p', 'lockstep:=true',
-                 '-p', 'lockstep_timeout_s:=10.0',
-                 '-p', 'start_subscribers:=1', '-p', 'start_topic:=controller/state'])
-    procs.start('controller', 'aitsm_control.nodes.controller',
-                ['--params-file', str(CONFIG / CONTROLLER_CONFIG),
-                 '-p', 'trigger:=state', '-p', 'use_sim_time:=true',
-                 '-p', f'qos_overrides.{namespace}/joint_states.subscription.reliability:='
-                 'reliable',
-                 '-p', 'position_limits_lower:=[-3.0, -3.0]',
-                 '-p', 'position_limits_upper:=[3.0, 3.0]',
-                 '-p', 'velocity_limit:=[2.0, 2.0]'])
+    start_nodes(procs, namespace, CONFIG / 'simulator.yaml', CONFIG / CONTROLLER_CONFIG,
+                lockstep=True, controller_args=['-p', 'position_limits_lower:=[-3.0, -3.0]',
+                                                '-p', 'position_limits_upper:=[3.0, 3.0]',
+                                                '-p', 'velocity_limit:=[2.0, 2.0]'])
     try:
         probe.wait(lambda: probe.t() >= 0.0 and probe.node.count_subscribers(
             'controller/joint_trajectory') > 0, START_TIMEOUT, 'the controller')
